@@ -89,28 +89,13 @@ def landed_state_name(state: int) -> str:
     return entry.name.removeprefix("MAV_LANDED_STATE_") if entry else f"MAV_LANDED_STATE({state})"
 
 
-# The sensors a multicopter cannot fly offboard without, as (bit, name) pairs.
-ARMING_SENSORS: tuple[tuple[int, str], ...] = (
-    (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO, "gyro"),
-    (mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL, "accel"),
-    (mavlink.MAV_SYS_STATUS_SENSOR_GPS, "GPS"),
-)
+def arming_problems(health: int) -> tuple[str, ...]:
+    """Why SYS_STATUS says the vehicle cannot arm; empty when it is armable.
 
-
-def arming_problems(present: int, enabled: int, health: int) -> tuple[str, ...]:
-    """Why SYS_STATUS says the vehicle cannot arm, one phrase per failed check; empty when it is armable.
-
-    PX4 sets PREARM_CHECK in *health* when arming is possible in the current mode; gyro, accel and GPS must be
-    present, enabled and healthy (MAVSDK's ``is_armable`` and ``is_global_position_ok``).
+    PX4 sets PREARM_CHECK in *health* when its pre-arm checks pass for the current mode, and that bit alone is
+    what MAVSDK's ``is_armable`` reads. PX4 v1.15 SIH sends no 3D_ACCEL bit in *present* or *enabled* even when
+    ready, so the sensor bits are no arming criterion: PX4's own checks already cover its sensors.
     """
-    problems = []
-    if not health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
-        problems.append("pre-arm checks failing (PREARM_CHECK not set)")
-    for bit, name in ARMING_SENSORS:
-        if not present & bit:
-            problems.append(f"{name} not present")
-        elif not enabled & bit:
-            problems.append(f"{name} not enabled")
-        elif not health & bit:
-            problems.append(f"{name} unhealthy")
-    return tuple(problems)
+    if health & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
+        return ()
+    return ("pre-arm checks failing (PREARM_CHECK not set)",)

@@ -76,7 +76,7 @@ class SysStatus:
 
     @property
     def arming_problems(self) -> tuple[str, ...]:
-        return px4.arming_problems(self.present, self.enabled, self.health)
+        return px4.arming_problems(self.health)
 
 
 @dataclass(frozen=True, slots=True)
