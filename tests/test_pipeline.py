@@ -106,16 +106,35 @@ def test_the_estimate_converges_to_the_real_hover_thrust_and_holds_altitude(heav
 
 
 def test_without_the_estimate_the_heavier_vehicle_sags(heavy: Run) -> None:
-    plan = hover_plan("[vehicle]\nhover_thrust = 0.49")
+    plan = hover_plan("[vehicle]\nhover_thrust = 0.49\n[controller]\nk_i = 0")
+    assert plan.controller.integral is None
     fixed = fly(plan, 0.64, 25.0)
     sag = fixed.steps[-1].control.e_x[2]
     # k_x e_z must make up the missing thrust, (0.64 / 0.49 - 1) of the weight the plan believes in: that far below.
     k_x = plan.controller.gains.k_x[2]
-    expected = (0.64 / 0.49 - 1.0) * plan.vehicle.mass * plan.vehicle.g / k_x
-    assert sag == pytest.approx(expected, rel=0.1)
+    missing = (0.64 / 0.49 - 1.0) * plan.vehicle.mass * plan.vehicle.g
+    assert sag == pytest.approx(missing / k_x, rel=0.1)
     assert sag > 20 * abs(heavy.steps[-1].control.e_x[2])
     # The estimate is still computed (and logged) from the states, only not applied.
     assert fixed.steps[-1].hover_thrust.hover_thrust == pytest.approx(0.64, rel=1e-2)
+
+
+def test_the_integral_makes_up_the_missing_thrust_up_to_its_bound() -> None:
+    """With the default integral (at most 0.3 m g) and no estimate: 0.306 m g is missing, so the integral saturates
+    and k_x e_z makes up only the 0.006 m g beyond its bound; a smaller deficit (0.58 instead of 0.64, 0.18 m g) is
+    worked off to nothing."""
+    plan = hover_plan("[vehicle]\nhover_thrust = 0.49")
+    integral = plan.controller.integral
+    assert integral is not None
+    weight = plan.vehicle.mass * plan.vehicle.g
+    k_x = plan.controller.gains.k_x[2]
+    saturated = fly(plan, 0.64, 25.0).steps[-1]
+    missing = (0.64 / 0.49 - 1.0) * weight
+    assert saturated.control.e_x[2] == pytest.approx((missing - integral.max_force[2]) / k_x, rel=0.1)
+    assert saturated.integral[2] == pytest.approx(-integral.max_force[2])  # pushing up, NED
+    within = fly(plan, 0.58, 25.0).steps[-1]
+    assert abs(within.control.e_x[2]) < 0.005
+    assert within.integral[2] == pytest.approx(-(0.58 / 0.49 - 1.0) * weight, rel=0.05)
 
 
 def test_the_estimate_maps_thrust_and_a_given_hover_thrust_does_not_move(heavy: Run) -> None:

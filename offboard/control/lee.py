@@ -72,6 +72,23 @@ class Gains:
         return cls((k_x, k_x, k_x), (k_v, k_v, k_v), (k_R, k_R, k_R), (k_Omega, k_Omega, k_Omega))
 
 
+@dataclass(frozen=True, slots=True)
+class Integral:
+    """Bounded integral action on the translational error, the geometric PID of Goodarzi, Lee & Lee (2013,
+    "Geometric nonlinear PID control of a quadrotor UAV on SE(3)"): ``A`` gains ``-k_i sat(e_i)`` with
+    ``e_i = ∫ (e_v + c1 e_x) dt`` (position mode; ``∫ e_v dt`` in velocity mode, where ``e_x`` is zero).
+
+    ``e_i`` (m) is the integral as the caller holds it, already clamped to its bound; ``k_i`` (N/m) the gain; ``c1``
+    (1/s) the weight of the position error; ``live`` marks the axes still integrating (inside the bound and with the
+    integrator running): only those contribute ``k_i e_i'`` and ``k_i e_i''`` to the analytic Omega_c chain, since a
+    clamped or frozen integral is constant."""
+
+    e_i: Vec3
+    k_i: Vec3
+    c1: float
+    live: tuple[bool, bool, bool] = (True, True, True)
+
+
 LEE2010_VEHICLE = VehicleParams(mass=4.34, inertia=(0.0820, 0.0845, 0.1377))
 """The vehicle of the papers' numerical examples."""
 
@@ -98,29 +115,38 @@ class ControlOutput:
 
 
 def position_control(
-    state: RigidBodyState, ref: TrajectoryPoint, vehicle: VehicleParams, gains: Gains
+    state: RigidBodyState,
+    ref: TrajectoryPoint,
+    vehicle: VehicleParams,
+    gains: Gains,
+    integral: Integral | None = None,
 ) -> ControlOutput:
     """Position mode: ``A = -k_x e_x - k_v e_v - m g e3 + m x_d''``, ``f = -A . R e3``, ``b3c = -A/|A|``,
     ``R_c = [b2c x b3c, b2c, b3c]`` with ``b2c = b3c x b1d / |b3c x b1d|``, and ``M`` from the attitude law with
     (R_c, Omega_c, Omega_c') (CDC 2010, position controlled flight mode). A vehicle with drag adds ``drag x_d'`` to
-    ``A``, which cancels the drag at the reference velocity (an addition to the paper)."""
+    ``A``, which cancels the drag at the reference velocity (an addition to the paper). With ``integral``, ``A``
+    also gains ``-k_i sat(e_i)`` (:class:`Integral`); without it the law is the paper's to the bit."""
     x, v = state.x, state.v
     e_x = (x[0] - ref.x[0], x[1] - ref.x[1], x[2] - ref.x[2])
     e_v = (v[0] - ref.v[0], v[1] - ref.v[1], v[2] - ref.v[2])
-    return _translational(state, e_x, e_v, gains.k_x, ref, vehicle, gains)
+    return _translational(state, e_x, e_v, gains.k_x, ref, vehicle, gains, integral)
 
 
 def velocity_control(
-    state: RigidBodyState, ref: TrajectoryPoint, vehicle: VehicleParams, gains: Gains
+    state: RigidBodyState,
+    ref: TrajectoryPoint,
+    vehicle: VehicleParams,
+    gains: Gains,
+    integral: Integral | None = None,
 ) -> ControlOutput:
     """Velocity mode (arXiv:1003.2005): ``A = -k_v e_v - m g e3 + m v_d'``, plus ``drag v_d`` for a vehicle with
     drag (an addition to the paper), then as the position mode.
 
     ``ref.v``, ``ref.a``, ``ref.j``, ``ref.s`` are v_d and its first three derivatives; ``ref.x`` is ignored and
-    ``e_x`` is reported as zeros."""
+    ``e_x`` is reported as zeros. ``integral`` as in :func:`position_control`."""
     v = state.v
     e_v = (v[0] - ref.v[0], v[1] - ref.v[1], v[2] - ref.v[2])
-    return _translational(state, ZERO3, e_v, ZERO3, ref, vehicle, gains)
+    return _translational(state, ZERO3, e_v, ZERO3, ref, vehicle, gains, integral)
 
 
 def attitude_control(
@@ -141,6 +167,7 @@ def _translational(
     ref: TrajectoryPoint,
     vehicle: VehicleParams,
     gains: Gains,
+    integral: Integral | None = None,
 ) -> ControlOutput:
     """Thrust, commanded attitude and its analytic derivatives, then the attitude law (docs/controller.md).
 
@@ -150,7 +177,8 @@ def _translational(
     The drag feed-forward ``-drag v_d`` in ``u`` uses the reference velocity, not the measured one: velocity noise
     stays out of the thrust, and its derivatives ``-drag x_d''``, ``-drag x_d'''`` are known exactly. The measured
     velocity enters only the model's acceleration ``v' = g e3 - (f/m) b3 - (drag/m) v``, whose derivative gains
-    ``-(drag/m) v'``."""
+    ``-(drag/m) v'``. The integral term ``k_i e_i`` is added to ``u`` last, and on its live axes ``k_i e_i'`` and
+    ``k_i e_i''`` (``e_i' = e_v + c1 e_x``, ``e_i'' = e_a + c1 e_v``) to ``u'`` and ``u''``."""
     m, g, dr = vehicle.mass, vehicle.g, vehicle.drag
     dm = dr / m
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R = state.R
@@ -171,6 +199,12 @@ def _translational(
     u0 = kx0 * ex0 + kv0 * ev0 - m * a0 - dr * vd0
     u1 = kx1 * ex1 + kv1 * ev1 - m * a1 - dr * vd1
     u2 = kx2 * ex2 + kv2 * ev2 + m * (g - a2) - dr * vd2
+    if integral is not None:
+        ki0, ki1, ki2 = integral.k_i
+        ei0, ei1, ei2 = integral.e_i
+        u0 += ki0 * ei0
+        u1 += ki1 * ei1
+        u2 += ki2 * ei2
     f = u0 * r02 + u1 * r12 + u2 * r22
     d30 = w1 * r00 - w0 * r01
     d31 = w1 * r10 - w0 * r11
@@ -186,6 +220,15 @@ def _translational(
     du0 = kx0 * ev0 + kv0 * ea0 - m * j0 - dr * a0
     du1 = kx1 * ev1 + kv1 * ea1 - m * j1 - dr * a1
     du2 = kx2 * ev2 + kv2 * ea2 - m * j2 - dr * a2
+    if integral is not None:
+        c1 = integral.c1
+        live0, live1, live2 = integral.live
+        if live0:
+            du0 += ki0 * (ev0 + c1 * ex0)
+        if live1:
+            du1 += ki1 * (ev1 + c1 * ex1)
+        if live2:
+            du2 += ki2 * (ev2 + c1 * ex2)
     dfm = (du0 * r02 + du1 * r12 + du2 * r22 + u0 * d30 + u1 * d31 + u2 * d32) / m
     ej0 = -dfm * r02 - fm * d30 - dm * acc0 - j0
     ej1 = -dfm * r12 - fm * d31 - dm * acc1 - j1
@@ -193,6 +236,13 @@ def _translational(
     ddu0 = kx0 * ea0 + kv0 * ej0 - m * s0 - dr * j0
     ddu1 = kx1 * ea1 + kv1 * ej1 - m * s1 - dr * j1
     ddu2 = kx2 * ea2 + kv2 * ej2 - m * s2 - dr * j2
+    if integral is not None:
+        if live0:
+            ddu0 += ki0 * (ea0 + c1 * ev0)
+        if live1:
+            ddu1 += ki1 * (ea1 + c1 * ev1)
+        if live2:
+            ddu2 += ki2 * (ea2 + c1 * ev2)
 
     nn = u0 * u0 + u1 * u1 + u2 * u2
     lim = _FORCE_EPS * m * g

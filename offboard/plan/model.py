@@ -137,12 +137,43 @@ def default_gains(mass: float, inertia: Vec3) -> Gains:
 
 
 @dataclass(frozen=True, slots=True)
+class IntegralSettings:
+    """Bounded integral action on the translational error (:class:`offboard.control.lee.Integral`, Goodarzi, Lee &
+    Lee 2013): gain ``k_i`` (N/m per axis, 0 turns an axis off), weight ``c1`` (1/s) of the position error in the
+    integrand ``e_v + c1 e_x``, and the largest force the integral may add, ``max_force`` (N per axis)."""
+
+    k_i: Vec3
+    c1: float
+    max_force: Vec3
+
+    @property
+    def bound(self) -> Vec3:
+        """The bound of ``e_i`` (m) per axis: ``max_force / k_i`` (0 on an axis that is off)."""
+        return tuple(f / k if k > 0.0 else 0.0 for f, k in zip(self.max_force, self.k_i, strict=True))  # type: ignore[return-value]
+
+
+def default_integral(mass: float, g: float = 9.81) -> IntegralSettings:
+    """``k_i = 3 m``, ``c1 = 1.5 /s``, at most ``0.3 m g`` per axis.
+
+    With the default ``k_x = 9 m``, ``k_v = 4.2 m`` the error dynamics per unit mass become
+    ``s³ + 4.2 s² + (9 + k_i/m) s + c1 k_i/m``: poles at -1.88 ± 2.61j (the PD pair, barely moved) and -0.43, so a
+    constant disturbance (a hover thrust off by 20 %, wind on the drag) is worked off with a 2.3 s time constant.
+    0.3 m g covers a hover-thrust error of 30 % on its own; beyond that the flight is better ended by a failsafe
+    than held by an integrator."""
+    force = 0.3 * mass * g
+    k = 3.0 * mass
+    return IntegralSettings((k, k, k), 1.5, (force, force, force))
+
+
+@dataclass(frozen=True, slots=True)
 class ControllerSettings:
     """Gains of the geometric controller and what is sent to PX4: ``"attitude"`` (quaternion + thrust) or
-    ``"rates"`` (body rates + thrust)."""
+    ``"rates"`` (body rates + thrust). ``integral`` is the bounded integral action, None for the papers' law
+    without it."""
 
     gains: Gains = field(default_factory=lambda: default_gains(1.0, SIH_INERTIA))
     output: Output = "attitude"
+    integral: IntegralSettings | None = field(default_factory=lambda: default_integral(1.0))
 
 
 @dataclass(frozen=True, slots=True)
@@ -482,6 +513,7 @@ __all__ = [
     "Heading",
     "HelixRef",
     "HoverRef",
+    "IntegralSettings",
     "LandRef",
     "Limits",
     "LineRef",
@@ -499,5 +531,6 @@ __all__ = [
     "VelocityRef",
     "WaypointsRef",
     "default_gains",
+    "default_integral",
     "segment_label",
 ]

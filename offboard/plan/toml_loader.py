@@ -33,6 +33,7 @@ from offboard.plan.model import (
     Heading,
     HelixRef,
     HoverRef,
+    IntegralSettings,
     LandRef,
     Limits,
     LineRef,
@@ -47,6 +48,7 @@ from offboard.plan.model import (
     VelocityRef,
     WaypointsRef,
     default_gains,
+    default_integral,
     segment_label,
 )
 
@@ -155,7 +157,7 @@ class _Fields:
             self.fail(f"{self.prefix}{key} must be below {below:g}{unit}, got {value!r}")
         return x
 
-    def vector(self, key: str, n: int, default: Any = _MISSING, *, positive: bool = False) -> Any:
+    def vector(self, key: str, n: int, default: Any = _MISSING, *, positive: bool = False, nonneg: bool = False) -> Any:
         present, value = self._get(key, default)
         if not present:
             return value
@@ -164,15 +166,17 @@ class _Fields:
         out = tuple(self._number_value(key, v) for v in value)
         if positive and not all(v > 0.0 for v in out):
             self.fail(f"{self.prefix}{key} must be positive, got {value!r}")
+        if nonneg and not all(v >= 0.0 for v in out):
+            self.fail(f"{self.prefix}{key} must not be negative, got {value!r}")
         return out
 
-    def vec3_or_scalar(self, key: str, default: Any = _MISSING, *, positive: bool = False) -> Any:
+    def vec3_or_scalar(self, key: str, default: Any = _MISSING, *, positive: bool = False, nonneg: bool = False) -> Any:
         present, value = self._get(key, default)
         if not present:
             return value
         if isinstance(value, list):
-            return self.vector(key, 3, positive=positive)
-        x = self.number(key, positive=positive)
+            return self.vector(key, 3, positive=positive, nonneg=nonneg)
+        x = self.number(key, positive=positive, nonneg=nonneg)
         return (x, x, x)
 
     def string(self, key: str, choices: tuple[str, ...], default: Any = _MISSING) -> Any:
@@ -302,7 +306,7 @@ def _vehicle(f: _Fields) -> VehicleSettings:
     )
 
 
-_CONTROLLER_KEYS = ("output", "k_x", "k_v", "k_R", "k_Omega")
+_CONTROLLER_KEYS = ("output", "k_x", "k_v", "k_R", "k_Omega", "k_i", "c_i", "i_max")
 
 
 def _controller(f: _Fields, vehicle: VehicleSettings) -> ControllerSettings:
@@ -313,7 +317,16 @@ def _controller(f: _Fields, vehicle: VehicleSettings) -> ControllerSettings:
         f.vec3_or_scalar("k_R", d.k_R, positive=True),
         f.vec3_or_scalar("k_Omega", d.k_Omega, positive=True),
     )
-    return ControllerSettings(gains=gains, output=f.string("output", ("attitude", "rates"), "attitude"))
+    di = default_integral(vehicle.mass, vehicle.g)
+    k_i = f.vec3_or_scalar("k_i", di.k_i, nonneg=True)
+    integral = IntegralSettings(
+        k_i, f.number("c_i", di.c1, nonneg=True), f.vec3_or_scalar("i_max", di.max_force, nonneg=True)
+    )
+    return ControllerSettings(
+        gains=gains,
+        output=f.string("output", ("attitude", "rates"), "attitude"),
+        integral=integral if any(k > 0.0 for k in k_i) else None,
+    )
 
 
 _LIMITS_KEYS = (
