@@ -1,6 +1,6 @@
 """The app's own failsafes, as pure checks of one control step against the plan's limits.
 
-The runner calls :func:`check_step` after every controller step and, on a reason, stops streaming setpoints and
+The runner runs these checks after every controller step and, on a reason, stops streaming setpoints and
 commands Hold (PX4's AUTO.LOITER): a vehicle leaving its geofence, climbing through its ceiling, tilting far
 beyond what the plan allows or demanding more thrust than it has for a sustained time is not going to finish the
 plan safely, and PX4's own position controller is the better pilot from there. Stale telemetry and exceptions are
@@ -71,6 +71,50 @@ def check_thrust(watch: ThrustWatch, t: float, f: float, max_thrust: float) -> t
     return ThrustWatch(since), None
 
 
+HOVER_BAND = (0.6, 1.5)
+"""The hover-thrust estimate's range, as a fraction of the plan's hover thrust, inside which the vehicle responds
+as modelled: the filter is meant to learn a payload or a weaker battery (a 1.3 kg vehicle on the 1 kg plan learns
+1.3 times it), not to follow a vehicle that sits on the ground under an estimate that says it is up, where the
+measured acceleration stays zero for any thrust and the filter walks down to whatever is commanded."""
+ON_GROUND_S = 2.0  # vehicle seconds of "ON_GROUND" from the autopilot while the plan flies, before giving up
+ON_GROUND_HEIGHT_M = 0.5  # reference height above the origin from which the plan is flying, not taking off
+
+
+@dataclass(frozen=True, slots=True)
+class GroundWatch:
+    """Since when (vehicle time) the autopilot has said ON_GROUND while the plan had the vehicle in the air."""
+
+    since: float | None = None
+
+
+def check_response(hover_thrust: float, plan_hover_thrust: float) -> str | None:
+    """The vehicle does not respond as modelled: the hover-thrust estimate has left :data:`HOVER_BAND`."""
+    ratio = hover_thrust / plan_hover_thrust
+    if HOVER_BAND[0] <= ratio <= HOVER_BAND[1]:
+        return None
+    return (
+        f"the vehicle does not respond as modelled: the hover-thrust estimate {hover_thrust:.2f} is {ratio:.2f} "
+        f"times the plan's {plan_hover_thrust:.2f} (the thrust has no matching acceleration)"
+    )
+
+
+def check_ground(
+    watch: GroundWatch, t: float, on_ground: bool, reference_height: float
+) -> tuple[GroundWatch, str | None]:
+    """The autopilot's land detector (EXTENDED_SYS_STATE) says ON_GROUND for ON_GROUND_S while the reference is
+    more than ON_GROUND_HEIGHT_M above the origin: the estimate the plan flies on is not where the vehicle is."""
+    if not (on_ground and reference_height > ON_GROUND_HEIGHT_M):
+        return GroundWatch(), None
+    since = watch.since if watch.since is not None else t
+    if t - since > ON_GROUND_S:
+        reason = (
+            f"the autopilot says the vehicle is on the ground while the plan has it {reference_height:.1f} m up "
+            f"(for {t - since:.1f} s): the estimate is not where the vehicle is"
+        )
+        return GroundWatch(since), reason
+    return GroundWatch(since), None
+
+
 def non_finite(values: dict[str, object]) -> str | None:
     """The name of the first field holding NaN or infinity (floats or nested tuples of floats), or None."""
     for name, value in values.items():
@@ -88,9 +132,13 @@ def _finite(value: object) -> bool:
 
 
 __all__ = [
+    "HOVER_BAND",
+    "GroundWatch",
     "ThrustWatch",
     "check_attitude",
+    "check_ground",
     "check_position",
+    "check_response",
     "check_thrust",
     "non_finite",
     "tilt_of",

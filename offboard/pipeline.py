@@ -11,23 +11,34 @@ controller's newtons are mapped to PX4's collective through the model the estima
 (:meth:`~offboard.control.thrust.ThrustModel.from_estimate`), so a vehicle heavier or weaker than the plan says
 still holds its altitude; otherwise the estimate is only logged. A pipeline is one flight, one arm cycle: the runner
 builds a fresh one (a fresh estimate, PX4's reset on disarm) for every flight.
+
+The integral action of the plan (``ControllerSettings.integral``, Goodarzi, Lee & Lee 2013) is integrated here, on
+the vehicle clock, while the vehicle is in the air (the ground holds a vehicle that is still on it, and an
+integrator would only wind up against it) and in the translational modes; attitude segments hold it. Position
+resets of the estimate (:func:`offboard.estimate.position_jump`) move the reference with them
+(:meth:`~offboard.plan.sequencer.Sequencer.shift`) and the hover-thrust filter's ground with it. Both are functions
+of the state sequence alone, so ``replay --rerun`` reproduces them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
-from offboard.control.lee import ControlOutput, attitude_control, position_control, velocity_control
+from offboard.control.lee import ControlOutput, Integral, attitude_control, position_control, velocity_control
 from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint, attitude_setpoint, rate_setpoint
 from offboard.control.thrust import HoverThrustParams, HoverThrustTracker, ThrustModel, track
-from offboard.geometry import Vec3
+from offboard.estimate import position_jump
+from offboard.geometry import ZERO3, Vec3
 from offboard.plan.model import Plan
 from offboard.plan.sequencer import Sequencer, SequencerOutput
 from offboard.reference import AttitudePoint, TrajectoryPoint
 from offboard.state import RigidBodyState
 
 Setpoint = AttitudeSetpoint | RateSetpoint
+
+_MAX_INTEGRATION_STEP_S = 0.1  # a longer gap between states (lost telemetry) is not integrated across
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +50,8 @@ class Step:
     control: ControlOutput
     setpoint: Setpoint
     hover_thrust: HoverThrustTracker
+    reset: Vec3 | None = None  # the position reset found at this step's state, if any (NED m)
+    integral: Vec3 = ZERO3  # the force the integral asked for, -k_i e_i in A (N, NED: negative z pushes up)
 
 
 class ControlPipeline:
@@ -58,12 +71,17 @@ class ControlPipeline:
         self._vehicle = plan.vehicle.params()
         self._gains = plan.controller.gains
         # The filter starts from the plan's hover thrust, in the relative thrust it works in (F / max_thrust).
-        self._hover_params = HoverThrustParams(hover_thrust=vehicle.weight / vehicle.max_thrust, g=vehicle.g)
+        self.plan_hover_thrust = vehicle.weight / vehicle.max_thrust
+        self._hover_params = HoverThrustParams(hover_thrust=self.plan_hover_thrust, g=vehicle.g)
         self._drag_per_mass = self._vehicle.drag / self._vehicle.mass
         self._tracker: HoverThrustTracker | None = None
         self._last_thrust = math.nan  # relative collective of the previous setpoint
+        self._integral = plan.controller.integral
+        self._e_i: Vec3 = ZERO3
+        self._previous: RigidBodyState | None = None
 
     def step(self, state: RigidBodyState) -> Step:
+        reset = self._find_reset(state)
         tracker = self._track(state)
         if self.estimated:
             self.thrust_model = ThrustModel.from_estimate(
@@ -77,13 +95,52 @@ class ControlPipeline:
         else:
             assert isinstance(ref, TrajectoryPoint)
             law = position_control if seq.mode == "position" else velocity_control
-            out = law(state, ref, self._vehicle, self._gains)
+            integral = self._integrate(state, ref, seq.mode == "position", tracker.in_air)
+            out = law(state, ref, self._vehicle, self._gains, integral)
         if seq.output == "rates":
             setpoint: Setpoint = rate_setpoint(out, state, self.thrust_model)
         else:
             setpoint = attitude_setpoint(out, self.thrust_model)
         self._last_thrust = self.thrust_model.relative(setpoint.thrust)
-        return Step(seq, out, setpoint, tracker)
+        self._previous = state
+        force = ZERO3
+        if self._integral is not None:
+            force = tuple(-k * e for k, e in zip(self._integral.k_i, self._e_i, strict=True))  # type: ignore[assignment]
+        return Step(seq, out, setpoint, tracker, reset, force)
+
+    def _find_reset(self, state: RigidBodyState) -> Vec3 | None:
+        previous = self._previous
+        if previous is None or previous.x == state.x:
+            return None
+        delta = position_jump(previous, state)
+        if delta is not None:
+            self.sequencer.shift(delta)
+            if self._tracker is not None:
+                # The filter's notion of "in the air" is a height above the ground it started on, which moved too.
+                self._tracker = dataclasses.replace(self._tracker, ground_z=self._tracker.ground_z + delta[2])
+        return delta
+
+    def _integrate(self, state: RigidBodyState, ref: TrajectoryPoint, position: bool, in_air: bool) -> Integral | None:
+        """The integral for this step: ``e_i += (e_v + c1 e_x) dt`` since the previous step, clamped to its bound."""
+        settings = self._integral
+        if settings is None:
+            return None
+        c1, bound = settings.c1, settings.bound
+        previous = self._previous
+        dt = state.t - previous.t if previous is not None else 0.0
+        running = in_air and 0.0 < dt <= _MAX_INTEGRATION_STEP_S
+        e_i = []
+        live = []
+        for i in range(3):
+            e = self._e_i[i]
+            if running:
+                e_x = state.x[i] - ref.x[i] if position else 0.0
+                e += (state.v[i] - ref.v[i] + c1 * e_x) * dt
+                e = min(max(e, -bound[i]), bound[i])
+            e_i.append(e)
+            live.append(running and abs(e) < bound[i])
+        self._e_i = (e_i[0], e_i[1], e_i[2])
+        return Integral(self._e_i, settings.k_i, c1, (live[0], live[1], live[2]))
 
     def _track(self, state: RigidBodyState) -> HoverThrustTracker:
         if self._tracker is None:

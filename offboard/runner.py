@@ -21,11 +21,22 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+from collections import deque
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
-from offboard.failsafe import ThrustWatch, check_attitude, check_position, check_thrust, non_finite
+from offboard.estimate import PositionSample, SettleCriteria, unsettled
+from offboard.failsafe import (
+    GroundWatch,
+    ThrustWatch,
+    check_attitude,
+    check_ground,
+    check_position,
+    check_response,
+    check_thrust,
+    non_finite,
+)
 from offboard.geometry import Vec3, norm
 from offboard.link.commands import CommandTimeout
 from offboard.link.queue import DropOldestQueue
@@ -37,16 +48,21 @@ from offboard.pipeline import ControlPipeline, Step
 from offboard.plan.build import yaw_of_attitude
 from offboard.plan.model import LandRef, Output, Plan
 from offboard.plan.sequencer import plan_origin
+from offboard.reference import TrajectoryPoint
 from offboard.state import RigidBodyState
 from offboard.vehicle import CommandRefused, Vehicle, VehicleTimeout
 
 Phase = Literal["idle", "flying", "passive"]
 
 DISCOVERY_TIMEOUT_S = 15.0
+ARMABLE_TIMEOUT_S = 120.0
+"""Seconds to wait for a vehicle that is armable with a settled estimate: PX4 v1.15 SITL needs 35-38 s of its own
+clock from boot, and its lockstep clock runs at half speed or less on a loaded 2-core machine."""
 PRESTREAM_S = 1.0  # vehicle seconds of setpoints before OFFBOARD (PX4 docs: "for at least a second")
 STALE_AFTER_S = 0.5  # link-clock seconds without a sample while flying
 LAND_TIMEOUT_S = 120.0
 FLUSH_EVERY_S = 1.0  # vehicle seconds: bounds the recorder's queue in lockstep runs
+_POSITIONS_KEPT = 2048  # samples: more than a settle window holds at 250 Hz
 
 
 class FlightError(Exception):
@@ -56,7 +72,8 @@ class FlightError(Exception):
 @dataclass(frozen=True, slots=True)
 class FlightOptions:
     output: Output | None = None  # overrides the plan's controller.output
-    armable_timeout_s: float = 60.0
+    armable_timeout_s: float = ARMABLE_TIMEOUT_S  # for pre-arm checks and a settled estimate together
+    settle: SettleCriteria = field(default_factory=SettleCriteria)
     stale_after_s: float = STALE_AFTER_S
     prestream_s: float = PRESTREAM_S
 
@@ -116,6 +133,11 @@ class Flight:
         self._last_flush_t = -math.inf
         self._last_mode: str | None = None
         self._last_armed: bool | None = None
+        # Recent positions of the estimate, for the settle test before arming; the prestream starts once settled.
+        self._positions: deque[PositionSample] = deque(maxlen=_POSITIONS_KEPT)
+        self._settle_check = asyncio.Event()
+        self._ready = False
+        self._ground_watch = GroundWatch()
 
     # -- the sequence ---------------------------------------------------------------------------------------------
 
@@ -138,12 +160,16 @@ class Flight:
 
     async def _sequence(self) -> FlightResult:
         v = self.vehicle
+        deadline = asyncio.get_running_loop().time() + self.options.armable_timeout_s
         self.progress("waiting for the vehicle to be healthy and armable")
         await v.wait_armable(self.options.armable_timeout_s)
         streams = await v.request_telemetry()
         for s in streams:
             if s.result != "ACCEPTED":
                 self.progress(f"autopilot answered {s.result} to {s.message} at {s.rate_hz:g} Hz")
+        if not await self._until(self._wait_settled(deadline)):
+            return await self._finish()
+        self._ready = True
         await self._until(self._prestream_done.wait())
         if self._outcome.done():
             return await self._finish()
@@ -154,6 +180,25 @@ class Flight:
         if not self._outcome.done():
             self.phase = "flying"
         return await self._finish()
+
+    async def _wait_settled(self, deadline: float) -> None:
+        """Until the position estimate has held still for a whole window (:func:`offboard.estimate.unsettled`), with
+        the reason on the progress line when it changes; VehicleTimeout at ``deadline`` (event-loop time)."""
+        loop = asyncio.get_running_loop()
+        said = None
+        while (why := unsettled(self._positions, self.options.settle)) is not None:
+            if why.split(" ")[:3] != (said or "").split(" ")[:3]:
+                said = why
+                self.progress(f"waiting for the position estimate to settle: {why}")
+            if loop.time() >= deadline:
+                raise VehicleTimeout(
+                    f"the position estimate did not settle within {self.options.armable_timeout_s:g} s: {why}"
+                )
+            self._settle_check.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._settle_check.wait(), max(deadline - loop.time(), 0.0))
+        self.recorder.event(EventKind.ESTIMATE_SETTLED, "the position estimate has settled")
+        self.progress("the position estimate has settled")
 
     async def _until(self, awaitable: Awaitable[object], stop: asyncio.Future[object] | None = None) -> bool:
         """Await ``awaitable`` unless ``stop`` (default: the flight's outcome) comes first; False if it did."""
@@ -306,21 +351,25 @@ class Flight:
 
     def _idle_setpoint(self, sample: ControlSample) -> None:
         state = sample.state
-        if self.origin is None:
-            self.origin = plan_origin(self.plan, state.x)
-            self._prestream_from = state.t
+        if not self._positions or self._positions[-1].t < sample.position_t:
+            self._positions.append(PositionSample(sample.position_t, state.x, state.v))
+            self._settle_check.set()
         yaw = yaw_of_attitude(state.R)
         q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         sent = self.vehicle.send_attitude_target(_ms(state.t), q, (0.0, 0.0, 0.0), 0.0, 7)
         self.recorder.setpoint(7, q, (0.0, 0.0, 0.0), 0.0, sent - sample.rx_time)
-        assert self._prestream_from is not None
+        if not self._ready:
+            return
+        if self._prestream_from is None:
+            self._prestream_from = state.t
         if state.t - self._prestream_from >= self.options.prestream_s:
             self._prestream_done.set()
 
     def _fly_step(self, sample: ControlSample) -> None:
         state = sample.state
         if self.pipeline is None:
-            assert self.origin is not None
+            # The origin is where the settled estimate has the vehicle as the plan starts, after arming.
+            self.origin = plan_origin(self.plan, state.x)
             plan = self.plan
             if self.options.output is not None:
                 plan = plan.with_output(self.options.output)
@@ -340,6 +389,14 @@ class Flight:
                 self.progress(f"segment {ev.index + 1}/{len(self.plan.segments)} '{ev.name}' ({segment.mode})")
             else:
                 self.recorder.event(EventKind.SEGMENT_END, f"{ev.name}: {ev.reason}", t=ev.t, name=ev.name)
+        if step.reset is not None:
+            d = step.reset
+            self.recorder.event(
+                EventKind.ESTIMATE_RESET,
+                f"the position estimate jumped by ({d[0]:.2f}, {d[1]:.2f}, {d[2]:.2f}) m: the reference moves with it",
+                t=state.t,
+                delta=d,
+            )
         reason = self._check(step, state)
         if reason is not None:
             self._failsafe(reason, state.t)
@@ -366,14 +423,21 @@ class Flight:
         bad = non_finite({"thrust f": out.f, "R_c": out.R_c, "Omega_c": out.Omega_c, "e_x": out.e_x})
         if bad is not None:
             return bad
-        assert self.origin is not None and self.pipeline is not None
+        pipeline = self.pipeline
+        assert pipeline is not None
+        origin = pipeline.sequencer.origin  # moved by the estimate's resets, as the reference is
         limits = self.plan.limits
-        reason = check_position(state, self.origin, limits) or check_attitude(state, mode, limits)
+        reason = check_position(state, origin, limits) or check_attitude(state, mode, limits)
         if reason is not None:
             return reason
-        self._thrust_watch, reason = check_thrust(
-            self._thrust_watch, state.t, out.f, self.pipeline.thrust_model.max_thrust
-        )
+        self._thrust_watch, reason = check_thrust(self._thrust_watch, state.t, out.f, pipeline.thrust_model.max_thrust)
+        if reason is None and step.hover_thrust.in_air:
+            reason = check_response(step.hover_thrust.hover_thrust, pipeline.plan_hover_thrust)
+        ess = self.vehicle.extended_sys_state
+        ref = step.sequence.reference
+        if reason is None and mode == "position" and isinstance(ref, TrajectoryPoint):
+            on_ground = ess is not None and ess.landed == "ON_GROUND"
+            self._ground_watch, reason = check_ground(self._ground_watch, state.t, on_ground, origin[2] - ref.x[2])
         return reason
 
 

@@ -86,6 +86,8 @@ class EventKind(enum.StrEnum):
     ARMED = "armed"
     DISARMED = "disarmed"
     STATUSTEXT = "statustext"  # fields: severity (MAV_SEVERITY); text is the autopilot's STATUSTEXT
+    ESTIMATE_RESET = "estimate_reset"  # fields: delta (NED m): the reference moved with the estimate's reset
+    ESTIMATE_SETTLED = "estimate_settled"  # the estimate held still for a whole window before arming
 
 
 REQUIRED_EVENT_FIELDS: Mapping[str, tuple[str, ...]] = {

@@ -18,11 +18,12 @@ same outputs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Literal
 
-from offboard.geometry import Vec3, norm, psi, sub
+from offboard.geometry import ZERO3, Vec3, add, norm, psi, sub
 from offboard.plan.build import BuiltSegment, build_hold, build_segment
 from offboard.plan.model import ControlMode, Output, Plan
 from offboard.reference import AttitudePoint, TrajectoryPoint
@@ -82,6 +83,7 @@ class Sequencer:
         self._t0 = 0.0
         self._action: Action | None = None
         self._last: TrajectoryPoint | AttitudePoint | None = None
+        self._shift: Vec3 = ZERO3  # estimate resets since the active segment was built (it was built before them)
 
     @property
     def active(self) -> BuiltSegment | None:
@@ -95,6 +97,13 @@ class Sequencer:
     @property
     def action(self) -> Action | None:
         return self._action
+
+    def shift(self, delta: Vec3) -> None:
+        """The position estimate jumped by ``delta`` (a reset, NED m): move the plan origin and the active reference
+        with it, as PX4's position controller moves its setpoints by a reset's delta, so that the jump is never
+        commanded as a step. Segments built later start from the state, in the estimate's new frame already."""
+        self.origin = add(self.origin, delta)
+        self._shift = add(self._shift, delta)
 
     def step(self, state: RigidBodyState) -> SequencerOutput:
         events: list[SegmentEvent] = []
@@ -123,14 +132,13 @@ class Sequencer:
             return "timeout"
         return None
 
-    @staticmethod
-    def _within(b: BuiltSegment, state: RigidBodyState) -> bool:
+    def _within(self, b: BuiltSegment, state: RigidBodyState) -> bool:
         tol, target = b.segment.until.reached, b.target
         assert tol is not None and target is not None
         if isinstance(target, AttitudePoint):
             angle = math.acos(max(-1.0, min(1.0, 1.0 - psi(state.R, target.R))))
             return tol.attitude is None or angle <= tol.attitude
-        if tol.position is not None and norm(sub(state.x, target.x)) > tol.position:
+        if tol.position is not None and norm(sub(sub(state.x, self._shift), target.x)) > tol.position:
             return False
         return tol.velocity is None or norm(sub(state.v, target.v)) <= tol.velocity
 
@@ -144,13 +152,14 @@ class Sequencer:
         except ValueError:
             self._finish("abort", state)
             return
-        self._active, self._t0 = built, state.t
+        self._active, self._t0, self._shift = built, state.t, ZERO3
         events.append(SegmentEvent("started", index, built.segment.name, state.t))
         if built.hands_over:
             self._finish("land", state)
 
     def _finish(self, action: Action, state: RigidBodyState) -> None:
         self._active, self._t0 = build_hold(self.plan, state, self._start_accel()), state.t
+        self._shift = ZERO3
         self._action = action
 
     def _output(self, state: RigidBodyState, events: tuple[SegmentEvent, ...]) -> SequencerOutput:
@@ -158,6 +167,8 @@ class Sequencer:
         assert b is not None
         tau = max(state.t - self._t0, 0.0)
         ref = b.sample(tau)
+        if self._shift != ZERO3 and isinstance(ref, TrajectoryPoint):
+            ref = dataclasses.replace(ref, x=add(ref.x, self._shift))
         self._last = ref
         finished = self._action is not None
         return SequencerOutput(

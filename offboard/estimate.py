@@ -1,0 +1,96 @@
+"""What the app makes of the autopilot's state estimate: has it settled before flight, has it reset during it.
+
+The app flies on PX4's estimate, not on the truth, and PX4's EKF2 is not always fit to fly on. Measured on PX4 v1.15
+SITL (SIH quadrotor) standing still: until GPS is fused the estimate dead-reckons tens of metres away (y = 85 m at
+30 s after boot), then resets to within half a metre, and PX4's pre-arm checks can pass (PREARM_CHECK, "Ready for
+takeoff") while it is still converging: a plan whose origin is taken then starts metres from where the vehicle is.
+A disarmed vehicle on the ground does not move, so an estimate that still moves is not ready: :func:`unsettled`
+says why, or None once the estimate has held still for a whole window.
+
+In flight EKF2 resets its position when it re-fuses an aiding source; PX4's own position controller then moves its
+setpoints by the reset's delta (``vehicle_local_position.delta_xy`` / ``delta_z``) so a reset never becomes a
+step. MAVLink's LOCAL_POSITION_NED carries no reset delta, but a reset shows as a jump between consecutive samples
+that no flying vehicle can make: :func:`position_jump` finds it against the kinematics of the previous sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from offboard.geometry import Vec3
+from offboard.state import RigidBodyState
+
+
+@dataclass(frozen=True, slots=True)
+class SettleCriteria:
+    """An estimate is settled when, over the last ``window_s`` seconds of vehicle time, each horizontal coordinate
+    stayed within ``horizontal_m``, the vertical within ``vertical_m``, and the speed below ``speed_m_s``."""
+
+    window_s: float = 3.0
+    horizontal_m: float = 0.25
+    vertical_m: float = 0.4
+    speed_m_s: float = 0.3
+
+
+@dataclass(frozen=True, slots=True)
+class PositionSample:
+    """A position estimate at vehicle time ``t`` (s): NED position ``x`` (m) and velocity ``v`` (m/s)."""
+
+    t: float
+    x: Vec3
+    v: Vec3
+
+
+def unsettled(samples: Sequence[PositionSample], criteria: SettleCriteria = SettleCriteria()) -> str | None:
+    """Why the estimate in ``samples`` (oldest first) has not settled, as a phrase; None when it has.
+
+    Only the samples within ``criteria.window_s`` of the newest count; fewer than a full window is not settled."""
+    if not samples:
+        return "no position estimate yet"
+    newest = samples[-1].t
+    if newest - samples[0].t < criteria.window_s:
+        return f"{newest - samples[0].t:.1f} s of position estimate so far"
+    window = [s for s in samples if newest - s.t <= criteria.window_s]
+    speed = max(math.sqrt(s.v[0] ** 2 + s.v[1] ** 2 + s.v[2] ** 2) for s in window)
+    spans = [max(s.x[i] for s in window) - min(s.x[i] for s in window) for i in range(3)]
+    w = f"{criteria.window_s:g} s"
+    if max(spans[0], spans[1]) > criteria.horizontal_m:
+        return f"the estimate moved {max(spans[0], spans[1]):.2f} m horizontally in the last {w}"
+    if spans[2] > criteria.vertical_m:
+        return f"the estimate moved {spans[2]:.2f} m vertically in the last {w}"
+    if speed > criteria.speed_m_s:
+        return f"the estimated speed is {speed:.2f} m/s"
+    return None
+
+
+JUMP_FLOOR_M = 0.25
+"""The smallest jump taken for a reset: above the noise of any estimate worth flying on (PX4 SIH's moves by mm
+between samples), below the jumps that matter (0.74 m measured after a PX4 SITL takeoff)."""
+MAX_ACCEL = 30.0
+"""m/s²: more than any multirotor this app flies can do (SIH's quad: 2 g of thrust); bounds the honest motion."""
+PAIRING_SKEW_S = 0.05
+"""A state's position can be this much older than its attitude time (the pairing rule's skew); the velocity times
+that is motion the jump test must allow."""
+
+
+def position_jump(previous: RigidBodyState, state: RigidBodyState) -> Vec3 | None:
+    """The reset delta if ``state``'s position cannot have followed from ``previous``'s by flying, else None.
+
+    The vehicle moves ``(v0 + v1)/2 dt`` plus at most ``MAX_ACCEL dt²/2``; on top of that the states' positions may
+    be up to ``PAIRING_SKEW_S`` older than their times. What is left beyond that and ``JUMP_FLOOR_M`` is a reset,
+    and the whole unexplained displacement is its delta."""
+    dt = state.t - previous.t
+    if not dt > 0.0:
+        return None
+    x0, x1, v0, v1 = previous.x, state.x, previous.v, state.v
+    d = tuple(x1[i] - x0[i] - 0.5 * (v0[i] + v1[i]) * dt for i in range(3))
+    speed = max(math.sqrt(sum(c * c for c in v)) for v in (v0, v1))
+    bound = JUMP_FLOOR_M + 0.5 * MAX_ACCEL * dt * dt + speed * PAIRING_SKEW_S
+    if math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) <= bound:
+        return None
+    return d  # type: ignore[return-value]
+
+
+__all__ = ["PositionSample", "SettleCriteria", "position_jump", "unsettled"]
