@@ -329,13 +329,13 @@ async def test_wait_armable_says_which_check_fails(rig):
     with pytest.raises(VehicleTimeout) as info:
         await rig.vehicle.wait_armable(0.05)
     assert str(info.value) == (
-        "not armable after 0.05 s: pre-arm checks failing (PREARM_CHECK not set); GPS unhealthy; "
+        "not armable after 0.05 s: pre-arm checks failing (PREARM_CHECK not set); "
         "last message: 'Preflight Fail: vertical velocity unstable'"
     )
 
     waiting = asyncio.create_task(rig.vehicle.wait_armable(2))
-    all_ok = GYRO | ACCEL | GPS
-    rig.fake.send(mavlink.MAVLink_sys_status_message(all_ok, all_ok, all_ok | PREARM, *[0] * 10))
+    # What PX4 v1.15 SIH sends once ready: no 3D_ACCEL bit in present or enabled, PREARM_CHECK in health.
+    rig.fake.send(mavlink.MAVLink_sys_status_message(0x220002D, 0x221002D, 0x3220803F, *[0] * 10))
     status = await waiting
     assert status.arming_problems == ()
 

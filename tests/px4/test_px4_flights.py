@@ -1,0 +1,117 @@
+"""The sample plans flown by the real ``offboard fly`` against a real PX4 SITL (SIH), as a new user runs it: PX4
+started fresh, the app connecting at once and waiting as it would (pre-arm checks, a settled estimate), flying,
+landing and PX4 disarming.
+
+Gates are on PX4's estimate (what the app flies on), against PX4's own position controller on the same SITL fed
+position + velocity + acceleration setpoints at 50 Hz (hover 27 cm RMS / 36 cm max, circle 47-64 / 77-102 cm,
+figure-8 46-58 cm, helix 43 cm): the app must do at least as well. PX4's ULog is merged into the flight's log and
+the error against SIH's ground truth is reported beside it, and gated for the hover (PX4's own: 78-82 cm).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+from px4_sitl import Px4
+
+ROOT = Path(__file__).resolve().parents[2]
+PLANS = ROOT / "flightplans"
+# Pre-arm checks take PX4 35-38 s of its own clock, which runs slower than the wall on a loaded machine.
+ARMABLE_TIMEOUT_S = 150
+FLIGHT_TIMEOUT_S = 420
+
+
+@dataclass(frozen=True)
+class PxFlight:
+    returncode: int
+    stdout: str
+    stderr: str
+    summary: dict[str, Any]
+    log: Path
+
+
+def fly_px4(px4: Px4, tmp_path: Path, plan: str, *extra: str) -> PxFlight:
+    log, summary = tmp_path / "flight.mcap", tmp_path / "summary.json"
+    command = [sys.executable, "-m", "offboard", "fly", str(PLANS / plan), "--connect", px4.url]
+    command += ["--armable-timeout", str(ARMABLE_TIMEOUT_S), "--log", str(log), "--summary", str(summary), *extra]
+    out = subprocess.run(
+        command,
+        capture_output=True,
+        text=True,
+        timeout=FLIGHT_TIMEOUT_S,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+    data = json.loads(summary.read_text()) if summary.exists() else {}
+    return PxFlight(out.returncode, out.stdout, out.stderr, data, log)
+
+
+def truth_summary(px4: Px4, flight: PxFlight, tmp_path: Path) -> dict[str, Any]:
+    """PX4 stopped (its ULog closed), the ULog merged into the flight's log, and the replayed summary of that."""
+    px4.stop()
+    ulogs = px4.ulogs()
+    assert ulogs, f"PX4 wrote no ULog in {px4.workdir}"
+    merged, summary = tmp_path / "merged.mcap", tmp_path / "merged.json"
+    run = [sys.executable, "-m", "offboard"]
+    subprocess.run([*run, "log", "merge", str(flight.log), str(ulogs[-1]), "-o", str(merged)], check=True, timeout=120)
+    subprocess.run([*run, "replay", str(merged), "--summary", str(summary)], check=True, timeout=120)
+    return json.loads(summary.read_text())
+
+
+def _cm(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.1f} cm"
+
+
+def check_flight(flight: PxFlight, px4: Px4) -> None:
+    assert flight.returncode == 0, (
+        f"exit {flight.returncode}\n{flight.stdout[-3000:]}\n{flight.stderr[-2000:]}\n"
+        f"PX4 console (tail):\n{px4.console_text()[-3000:]}"
+    )
+    assert flight.summary["completed"] is True
+    assert flight.summary["failsafes"] == []
+
+
+@dataclass(frozen=True)
+class Gate:
+    """Limits on PX4's estimate (RMS and max over the position segments, m) and, where given, on the truth RMS."""
+
+    rms: float
+    max: float
+    truth_rms: float | None = None
+
+
+# Plan -> output and gates. PX4's own controller's figures are the ceiling where it was measured (docstring); the
+# others are about twice what this app measured here.
+FLIGHTS: dict[str, tuple[str, Gate]] = {
+    "hover.toml": ("attitude", Gate(0.27, 0.50, truth_rms=0.80)),
+    "circle.toml": ("rates", Gate(0.47, 1.00)),
+    "figure8.toml": ("attitude", Gate(0.46, 1.00)),
+    "helix.toml": ("attitude", Gate(0.43, 1.00)),
+    "waypoints.toml": ("attitude", Gate(0.40, 1.00)),
+    "survey.plan": ("attitude", Gate(0.40, 1.00)),
+}
+
+
+@pytest.mark.parametrize("plan", list(FLIGHTS))
+def test_plan_flies_on_px4_within_its_gates(plan: str, px4: Px4, tmp_path: Path, report) -> None:
+    output, gate = FLIGHTS[plan]
+    flight = fly_px4(px4, tmp_path, plan, "--output", output)
+    check_flight(flight, px4)
+    s = flight.summary
+    truth = truth_summary(px4, flight, tmp_path)
+    report("vs estimate RMS / max", f"{_cm(s['rms_position_error_m'])} / {_cm(s['max_position_error_m'])}")
+    report(
+        "vs truth RMS / max",
+        f"{_cm(truth.get('rms_position_error_truth_m'))} / {_cm(truth.get('max_position_error_truth_m'))}",
+    )
+    assert s["rms_position_error_m"] <= gate.rms
+    assert s["max_position_error_m"] <= gate.max
+    if gate.truth_rms is not None:
+        assert truth["rms_position_error_truth_m"] <= gate.truth_rms
