@@ -9,11 +9,20 @@ Phases of the control loop:
 - ``idle``: before the plan flies, each sample is answered with "level, current heading, zero thrust", so PX4 has a
   live offboard signal when OFFBOARD is asked for and the motors idle once armed;
 - ``flying``: the plan;
-- ``passive``: nothing is sent (after a failsafe, an interrupt, or the hand-over to AUTO.LAND).
+- ``passive``: nothing is sent (after a failsafe, an interrupt, the hand-over to AUTO.LAND, or a take-over).
 
 Failsafes (:mod:`offboard.failsafe`) stop the setpoints at once and command Hold; so does an interrupt (Ctrl-C or
-SIGTERM), and a second one commands Land. Everything is recorded, in the order the summary expects: state,
-segment events, reference, control, setpoint.
+SIGTERM), and a second one commands Land.
+
+Someone else taking the vehicle is final: when it leaves OFFBOARD (or, after the plan handed over to AUTO.LAND,
+leaves AUTO.LAND) or is disarmed, and the app did not ask for it, a pilot, a ground station or one of PX4's own
+failsafes has taken over. The app then stops its setpoints at once and never sends a mode, arm, land or hold
+command again in that flight: it records who took over as far as MAVLink tells (the new mode, the autopilot's
+STATUSTEXTs of the moment), says so in one line, and ends the flight as not completed. A change is only believed
+once the heartbeat has shown the expected mode (and arming) since the app asked for it, so a heartbeat from just
+before the app's own command is never taken for a take-over.
+
+Everything is recorded, in the order the summary expects: state, segment events, reference, control, setpoint.
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ PRESTREAM_S = 1.0  # vehicle seconds of setpoints before OFFBOARD (PX4 docs: "fo
 STALE_AFTER_S = 0.5  # link-clock seconds without a sample while flying
 LAND_TIMEOUT_S = 120.0
 FLUSH_EVERY_S = 1.0  # vehicle seconds: bounds the recorder's queue in lockstep runs
+_TAKE_OVER_TEXTS_S = 3.0  # link-clock seconds of STATUSTEXT before a take-over that may say who or why
 _POSITIONS_KEPT = 2048  # samples: more than a settle window holds at 250 Hz
 
 
@@ -138,6 +148,12 @@ class Flight:
         self._settle_check = asyncio.Event()
         self._ready = False
         self._ground_watch = GroundWatch()
+        # Take-over watch: the mode the app expects (None when it expects nothing), whether the heartbeat has shown
+        # it and arming since, and what happened once someone else took the vehicle.
+        self._expected_mode: str | None = None
+        self._seen_expected = False
+        self._seen_armed = False
+        self.taken_over: str | None = None
 
     # -- the sequence ---------------------------------------------------------------------------------------------
 
@@ -178,8 +194,12 @@ class Flight:
         if not self._outcome.done():
             await self._until(v.arm())
         if not self._outcome.done():
+            self._expect("OFFBOARD")
             self.phase = "flying"
         return await self._finish()
+
+    def _expect(self, mode: str | None) -> None:
+        self._expected_mode, self._seen_expected, self._seen_armed = mode, False, False
 
     async def _wait_settled(self, deadline: float) -> None:
         """Until the position estimate has held still for a whole window (:func:`offboard.estimate.unsettled`), with
@@ -187,8 +207,9 @@ class Flight:
         loop = asyncio.get_running_loop()
         said = None
         while (why := unsettled(self._positions, self.options.settle)) is not None:
-            if why.split(" ")[:3] != (said or "").split(" ")[:3]:
-                said = why
+            kind = "".join(c for c in why if not (c.isdigit() or c == "."))
+            if kind != said:  # one line per kind of reason, not per figure
+                said = kind
                 self.progress(f"waiting for the position estimate to settle: {why}")
             if loop.time() >= deadline:
                 raise VehicleTimeout(
@@ -216,10 +237,15 @@ class Flight:
     async def _finish(self) -> FlightResult:
         kind, reason = await self._outcome  # type: ignore[misc]
         v = self.vehicle
+        if kind == "taken over":
+            self.recorder.event(EventKind.PLAN_ABORTED, reason, reason=reason)
+            return FlightResult(False, reason, tuple(self.failsafes))
         if kind == "land":
             self.progress("plan done: landing with AUTO.LAND")
+            self._expect("AUTO.LAND")
             await v.land()
             return await self._landed()
+        self._expect(None)
         if kind == "done":
             if v.extended_sys_state is not None and v.extended_sys_state.landed == "ON_GROUND":
                 self.progress("plan done: on the ground, disarming")
@@ -235,6 +261,9 @@ class Flight:
     async def _landed(self) -> FlightResult:
         if await self._until(self.vehicle.wait_disarmed(LAND_TIMEOUT_S), self._interrupted):
             return self._completed("landed and disarmed")
+        if self.taken_over is not None:
+            self.recorder.event(EventKind.PLAN_ABORTED, self.taken_over, reason=self.taken_over)
+            return FlightResult(False, self.taken_over, tuple(self.failsafes))
         reason = "interrupted while landing: the autopilot goes on landing"
         self.recorder.event(EventKind.PLAN_ABORTED, reason, reason=reason)
         return FlightResult(False, reason, tuple(self.failsafes))
@@ -244,9 +273,11 @@ class Flight:
         return FlightResult(True, reason, tuple(self.failsafes))
 
     async def _make_safe(self) -> None:
-        """Stop the setpoints and leave the vehicle in Hold (or landing, if interrupted twice) if it is armed."""
+        """Stop the setpoints and leave the vehicle in Hold (or landing, if interrupted twice) if it is armed, unless
+        someone else has taken it."""
         self.phase = "passive"
-        if not self.vehicle.armed:
+        self._expect(None)
+        if not self.vehicle.armed or self.taken_over is not None:
             return
         with contextlib.suppress(CommandRefused, CommandTimeout, LinkError):
             if self._interrupts >= 2:
@@ -257,8 +288,13 @@ class Flight:
     # -- outside events -------------------------------------------------------------------------------------------
 
     def interrupt(self) -> None:
-        """Ctrl-C or SIGTERM: the first stops the plan and holds; a second one lands."""
+        """Ctrl-C or SIGTERM: the first stops the plan and holds; a second one lands. Once someone else has taken
+        the vehicle, an interrupt only ends the app's waiting: it commands nothing."""
         self._interrupts += 1
+        if self.taken_over is not None:
+            if not self._interrupted.done():
+                self._interrupted.set_result(None)
+            return
         if not self._interrupted.done():
             self._interrupted.set_result(None)
         if self._interrupts == 1:
@@ -315,6 +351,31 @@ class Flight:
         if v.heartbeat is not None and v.armed != self._last_armed:
             self._last_armed = v.armed
             self.recorder.event(EventKind.ARMED if v.armed else EventKind.DISARMED)
+        self._check_take_over()
+
+    def _check_take_over(self) -> None:
+        hb, expected = self.vehicle.heartbeat, self._expected_mode
+        if expected is None or hb is None or self.taken_over is not None:
+            return
+        self._seen_expected |= hb.mode == expected
+        self._seen_armed |= hb.armed
+        if expected == "OFFBOARD" and self._seen_armed and not hb.armed:
+            self._take_over("the autopilot was disarmed", hb.mode, hb.armed)
+        elif self._seen_expected and hb.mode != expected:
+            self._take_over(f"the autopilot left {expected} for {hb.mode}", hb.mode, hb.armed)
+
+    def _take_over(self, what: str, mode: str, armed: bool) -> None:
+        """Someone else has the vehicle: stop at once, command nothing from here, say who as far as MAVLink tells."""
+        self.phase = "passive"
+        self._expect(None)
+        line = f"{what}: control stays with the pilot"
+        self.taken_over = line
+        recent = [t.text for t in self.vehicle.status_log if t.rx_time >= self.vehicle.link.now() - _TAKE_OVER_TEXTS_S]
+        self.recorder.event(EventKind.HANDED_OVER, line, mode=mode, armed=armed, statustexts=recent)
+        self.progress(line + (f" (the autopilot said: {'; '.join(recent)})" if recent else ""))
+        if not self._interrupted.done():
+            self._interrupted.set_result(None)  # ends a wait for landing: it is not the app's any more
+        self._end("taken over", line)
 
     # -- the control loop -----------------------------------------------------------------------------------------
 

@@ -87,6 +87,7 @@ class EventKind(enum.StrEnum):
     DISARMED = "disarmed"
     STATUSTEXT = "statustext"  # fields: severity (MAV_SEVERITY); text is the autopilot's STATUSTEXT
     ESTIMATE_RESET = "estimate_reset"  # fields: delta (NED m): the reference moved with the estimate's reset
+    HANDED_OVER = "handed_over"  # fields: mode, armed: someone else took the vehicle; the app sends nothing more
     ESTIMATE_SETTLED = "estimate_settled"  # the estimate held still for a whole window before arming
 
 

@@ -99,6 +99,7 @@ FLIGHTS: dict[str, tuple[str, Gate]] = {
 }
 
 
+@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
 @pytest.mark.parametrize("plan", list(FLIGHTS))
 def test_plan_flies_on_px4_within_its_gates(plan: str, px4: Px4, tmp_path: Path, report) -> None:
     output, gate = FLIGHTS[plan]
@@ -115,3 +116,21 @@ def test_plan_flies_on_px4_within_its_gates(plan: str, px4: Px4, tmp_path: Path,
     assert s["max_position_error_m"] <= gate.max
     if gate.truth_rms is not None:
         assert truth["rms_position_error_truth_m"] <= gate.truth_rms
+
+
+@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
+def test_flips_fly_as_far_as_px4_lets_them_and_end_safely(px4: Px4, tmp_path: Path, report) -> None:
+    """The arXiv flips in rates output (PX4's attitude loop caps rates at MC_ROLLRATE_MAX = 220 °/s, so attitude
+    output cannot flip at all). PX4 takes body-rate setpoints in OFFBOARD unclamped; what stops a flip on SIH is the
+    thrust it leaves for recovery. Either way the flight must end in a defined state: completed and landed, or the
+    app's failsafe with a reason (Hold commanded), never an unexplained exit."""
+    flight = fly_px4(px4, tmp_path, "flips.toml", "--output", "rates")
+    s = flight.summary
+    assert flight.returncode in (0, 1), flight.stderr[-2000:]
+    if flight.returncode == 0:
+        assert s["completed"] is True and s["failsafes"] == []
+        outcome = f"completed: {_cm(s['rms_position_error_m'])} RMS / {_cm(s['max_position_error_m'])} max"
+    else:
+        assert s["completed"] is False and s["failsafes"], flight.stdout[-3000:]
+        outcome = f"stopped by the app's failsafe: {s['failsafes'][0]}"
+    report("flips (rates)", outcome)
