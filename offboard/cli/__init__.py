@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 # Each module defines ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
-COMMANDS: tuple[str, ...] = ("bench", "fly", "plan", "replay", "reproduce")
+COMMANDS: tuple[str, ...] = ("bench", "fly", "log", "plan", "replay", "reproduce")
 
 
 class UserError(Exception):
