@@ -15,6 +15,11 @@ Definitions (docs/logs.md has the event contract the runner follows):
   last, i.e. the rate the autopilot saw (``null`` with fewer than two).
 - ``loop_latency_ms``: percentiles of the recorded telemetry receive -> setpoint send times (linear interpolation).
 - ``completed``: a ``plan_completed`` event and no ``plan_aborted``. ``failsafes``: every ``failsafe`` event.
+- Against ground truth, when the log has it (``offboard log merge`` puts SIH's truth on ``/px4/truth``):
+  ``rms_position_error_truth_m`` and ``max_position_error_truth_m``, top level and per segment, over the same
+  references as the position error, with the truth position linearly interpolated at the vehicle time of the state
+  recorded just before each (samples outside the truth's time span are left out). The keys are absent without
+  truth, so a plain flight log's summary is exactly design.md's.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ from offboard.log.schema import (
     SetpointRecord,
     StateRecord,
 )
+from offboard.log.ulog import TruthTrack, read_truth
 from offboard.reference import TrajectoryPoint
 
 SUMMARY_KEYS = (
@@ -66,17 +72,25 @@ class _Segment:
     t_start: float
     t_end: float | None = None
     squared_errors: list[float] = field(default_factory=list)
+    # (vehicle time of the state, x_d) of each error sample, kept only when there is a truth to compare with
+    samples: list[tuple[float, float, float, float]] = field(default_factory=list)
+    truth_squared_errors: list[float] = field(default_factory=list)
 
-    def as_json(self, t_last: float) -> dict[str, Any]:
+    def as_json(self, t_last: float, truth: bool) -> dict[str, Any]:
         end = self.t_end if self.t_end is not None else t_last
-        rms, peak = _rms_max(self.squared_errors) if self.mode == POSITION_MODE else (None, None)
-        return {
+        position = self.mode == POSITION_MODE
+        rms, peak = _rms_max(self.squared_errors) if position else (None, None)
+        out = {
             "name": self.name,
             "mode": self.mode,
             "duration_s": max(0.0, end - self.t_start),
             "rms_position_error_m": rms,
             "max_position_error_m": peak,
         }
+        if truth:
+            rms, peak = _rms_max(self.truth_squared_errors) if position else (None, None)
+            out["rms_position_error_truth_m"], out["max_position_error_truth_m"] = rms, peak
+        return out
 
 
 def _rms_max(squared: list[float]) -> tuple[float | None, float | None]:
@@ -90,8 +104,20 @@ def _finite_or(value: float, fallback: float) -> float:
     return value if math.isfinite(value) else fallback
 
 
-def summarize_records(records: Iterable[Record], *, plan: str, log: str, wall_time_s: float) -> dict[str, Any]:
-    """The summary of the state, trajectory reference, setpoint and event records of one flight, in file order."""
+def _truth_squared_errors(truth: TruthTrack, samples: list[tuple[float, float, float, float]]) -> list[float]:
+    """|x_true(t) - x_d|^2 of each (t, x_d) sample inside the truth's time span."""
+    if not samples:
+        return []
+    s = np.asarray(samples)
+    x, inside = truth.at(s[:, 0])
+    return np.sum((x[inside] - s[inside, 1:]) ** 2, axis=1).tolist()
+
+
+def summarize_records(
+    records: Iterable[Record], *, plan: str, log: str, wall_time_s: float, truth: TruthTrack | None = None
+) -> dict[str, Any]:
+    """The summary of the state, trajectory reference, setpoint and event records of one flight, in file order;
+    with ``truth`` also the position errors against it."""
     segments: list[_Segment] = []
     current: _Segment | None = None
     x: tuple[float, float, float] | None = None
@@ -111,6 +137,8 @@ def summarize_records(records: Iterable[Record], *, plan: str, log: str, wall_ti
                 if current is not None and current.mode == POSITION_MODE and x is not None:
                     xd = point.x
                     current.squared_errors.append((x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 + (x[2] - xd[2]) ** 2)
+                    if truth is not None:
+                        current.samples.append((t_last, *xd))
             case SetpointRecord(t=t, latency_s=latency):
                 setpoint_times.append(t)
                 if math.isfinite(latency):
@@ -133,6 +161,12 @@ def summarize_records(records: Iterable[Record], *, plan: str, log: str, wall_ti
     t_end = _finite_or(t_last, 0.0)
     all_squared = [e2 for s in segments if s.mode == POSITION_MODE for e2 in s.squared_errors]
     rms, peak = _rms_max(all_squared)
+    errors: dict[str, float | None] = {"rms_position_error_m": rms, "max_position_error_m": peak}
+    if truth is not None:
+        for s in segments:
+            s.truth_squared_errors = _truth_squared_errors(truth, s.samples)
+        truth_squared = [e2 for s in segments if s.mode == POSITION_MODE for e2 in s.truth_squared_errors]
+        errors["rms_position_error_truth_m"], errors["max_position_error_truth_m"] = _rms_max(truth_squared)
     n = len(setpoint_times)
     span = setpoint_times[-1] - setpoint_times[0] if n >= 2 else 0.0
     if latencies_s:
@@ -145,9 +179,8 @@ def summarize_records(records: Iterable[Record], *, plan: str, log: str, wall_ti
         "plan": plan,
         "vehicle_time_s": t_end - t_first if math.isfinite(t_first) else 0.0,
         "wall_time_s": wall_time_s,
-        "rms_position_error_m": rms,
-        "max_position_error_m": peak,
-        "segments": [s.as_json(t_end) for s in segments],
+        **errors,
+        "segments": [s.as_json(t_end, truth is not None) for s in segments],
         "setpoints_sent": n,
         "setpoint_rate_hz": (n - 1) / span if span > 0.0 else None,
         "loop_latency_ms": latency,
@@ -157,9 +190,12 @@ def summarize_records(records: Iterable[Record], *, plan: str, log: str, wall_ti
 
 
 def summarize(log: FlightLog) -> dict[str, Any]:
-    """The summary JSON of a flight log (complete or recovered), keys as in design.md."""
+    """The summary JSON of a flight log (complete or recovered), keys as in design.md, plus the errors against
+    ground truth when the log has it (a merged log: ``offboard log merge``)."""
     records = log.records(STATE, REFERENCE_TRAJECTORY, SETPOINT, EVENTS)
-    return summarize_records(records, plan=log.plan, log=str(log.path), wall_time_s=log.duration_s)
+    return summarize_records(
+        records, plan=log.plan, log=str(log.path), wall_time_s=log.duration_s, truth=read_truth(log)
+    )
 
 
 __all__ = ["SUMMARY_KEYS", "summarize", "summarize_records"]
