@@ -16,6 +16,16 @@ was measured:
   When it goes stale while armed in OFFBOARD, the vehicle leaves OFFBOARD for COM_OBL_RC_ACT (0 = Position) and
   that becomes the user's mode. PX4 v1.15 SITL left OFFBOARD 1.49 s after the last setpoint with COM_OF_LOSS_T = 1 s:
   the fallback engages :data:`OFFBOARD_FALLBACK_DELAY` after the signal is lost.
+* Warm-up: until ``ready_at`` (the estimator's start-up, about 35 s on a v1.15 SIH SITL) the pre-arm checks fail:
+  HEARTBEAT says UNINIT, SYS_STATUS has no PREARM_CHECK, and arming is TEMPORARILY_REJECTED with PX4's
+  "Arming denied: Resolve system health failures first". PX4 sends no STATUSTEXT at the end of warm-up ("Ready for
+  takeoff!" is an event); measured, it sent one CRITICAL "Preflight Fail: horizontal velocity unstable" about 2 s
+  before (the estimator resetting onto GPS), and the stub does the same :data:`UNSTABLE_LEAD` before ``ready_at``.
+* Texts are PX4's, with the tab PX4 puts at the end of the ones that also go out as events ("Armed by external
+  command\t", "Takeoff detected\t", "Landing detected\t", "Disarmed by landing\t", ...), measured on the wire.
+* Failsafes (``failsafe/framework.cpp``): an action taken at once is announced "Failsafe activated" (CRITICAL, with
+  PX4's tab), and while one is active, armed, HEARTBEAT says CRITICAL (measured: 5 in the offboard-loss fallback);
+  a mode change by the user or disarming ends it. :func:`inject_failsafe` triggers one from outside (a test's fault).
 * Auto-disarm: COM_DISARM_PRFLT (10 s) after arming if it never took off, COM_DISARM_LAND (2 s) after landing.
 * AUTO.TAKEOFF climbs at MPC_TKO_SPEED to MIS_TAKEOFF_ALT above home (or ``param7`` AMSL), then holds (LOITER);
   AUTO.LOITER holds where it was entered; AUTO.LAND descends at MPC_LAND_SPEED (faster above MPC_LAND_ALT2/ALT1);
@@ -168,12 +178,23 @@ _OFFBOARD_LOSS_MODES = {
 _OFFBOARD_LOSS_DISARM = 7
 
 # MAV_STATE
-STATE_UNINIT, STATE_STANDBY, STATE_ACTIVE, STATE_FLIGHT_TERMINATION = 0, 3, 4, 8
+STATE_UNINIT, STATE_STANDBY, STATE_ACTIVE, STATE_CRITICAL, STATE_FLIGHT_TERMINATION = 0, 3, 4, 5, 8
 # MAV_SEVERITY for notices
 CRITICAL, WARNING, INFO = 2, 4, 6
 
 Notice = tuple[int, str]
 """A STATUSTEXT to send: (MAV_SEVERITY, text)."""
+
+NOT_READY_TEXT = "Arming denied: Resolve system health failures first\t"
+"""PX4 v1.15's refusal while its pre-arm checks fail (measured, tab and all)."""
+UNSTABLE_TEXT = "Preflight Fail: horizontal velocity unstable"
+"""What PX4 v1.15 SIH said (CRITICAL, no tab) about 2 s before its pre-arm checks passed (measured)."""
+UNSTABLE_LEAD = 2.0
+"""s before the end of warm-up that :data:`UNSTABLE_TEXT` is sent (at boot if the warm-up is shorter)."""
+FAILSAFE_TEXT = "Failsafe activated\t"
+"""PX4 v1.15's announcement of a failsafe action taken without delay (``FailsafeBase::notifyUser``)."""
+FAILSAFE_MODES = frozenset({Mode.AUTO_LOITER, Mode.AUTO_RTL, Mode.AUTO_LAND})
+"""The modes :func:`inject_failsafe` can switch to: PX4's Hold, Return and Land actions."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -267,6 +288,13 @@ class Commander:
     phase: _Phase = _Phase.HOLD
     takeoff_z: float = _NAN  # NED down of the last NAV_TAKEOFF's altitude (NaN: MIS_TAKEOFF_ALT above home)
     terminated: bool = False
+    ready_at: float = 0.0  # s: the warm-up ends (pre-arm checks can pass from then on)
+    failsafe: bool = False  # a failsafe action is active
+    unstable_reported: bool = False  # UNSTABLE_TEXT has been sent
+
+    def ready(self, t: float) -> bool:
+        """The estimator's warm-up is over (GPS fused, pre-arm checks no longer fail for it)."""
+        return t >= self.ready_at
 
     def offboard_signal(self, t: float) -> bool:
         return t < self.offboard_at + self.settings.offboard_loss_timeout
@@ -279,7 +307,9 @@ class Commander:
 
     def can_arm(self, t: float) -> bool:
         """Pre-arm checks in the current mode pass (SYS_STATUS PREARM_CHECK, HEARTBEAT STANDBY)."""
-        return not self.terminated and self.mode not in _PREVENTS_ARMING and self.can_run(self.mode, t)
+        return (
+            self.ready(t) and not self.terminated and self.mode not in _PREVENTS_ARMING and self.can_run(self.mode, t)
+        )
 
     @property
     def base_mode(self) -> int:
@@ -294,7 +324,7 @@ class Commander:
         if self.terminated:
             return STATE_FLIGHT_TERMINATION
         if self.armed:
-            return STATE_ACTIVE
+            return STATE_CRITICAL if self.failsafe else STATE_ACTIVE
         return STATE_STANDBY if self.can_arm(t) else STATE_UNINIT
 
     @property
@@ -313,11 +343,13 @@ Outcome = tuple[Commander, Result | None, tuple[Notice, ...]]
 """New state, the MAV_RESULT to acknowledge (``None``: no ack at all) and STATUSTEXTs to send."""
 
 
-def boot(settings: Settings, origin: GeoOrigin, sample: Sample) -> Commander:
-    """The commander after power-on: disarmed in AUTO.LOITER, home where the vehicle stands."""
+def boot(settings: Settings, origin: GeoOrigin, sample: Sample, ready_at: float = 0.0) -> Commander:
+    """The commander after power-on: disarmed in AUTO.LOITER, home where the vehicle stands, pre-arm checks failing
+    until ``ready_at`` (s)."""
     return Commander(
         settings,
         origin,
+        ready_at=ready_at,
         landed=sample.on_ground,
         ground_since=-_INF if sample.on_ground else None,
         home=sample.position,
@@ -406,14 +438,14 @@ def _change(c: Commander, mode: Mode, sample: Sample) -> Outcome:
 
 
 def _enter(c: Commander, mode: Mode, sample: Sample, force: bool = False) -> Commander:
-    """Make ``mode`` current and set up what it flies; re-entering the mode it is in changes nothing unless forced
-    (duplicates of a command are harmless)."""
+    """Make ``mode`` current and set up what it flies, ending any failsafe; re-entering the mode it is in changes
+    nothing unless forced (duplicates of a command are harmless)."""
     if mode is c.mode and not force:
         return c
     t, p = sample.t, sample.position
     yaw = quat.yaw_of(sample.q)
     here = Leg(p, p, t, 0.0)
-    changes: dict[str, object] = {"mode": mode, "yaw": yaw, "leg": here, "phase": _Phase.HOLD}
+    changes: dict[str, object] = {"mode": mode, "yaw": yaw, "leg": here, "phase": _Phase.HOLD, "failsafe": False}
     if mode is Mode.OFFBOARD and c.mode is not Mode.OFFBOARD:
         # Until the first setpoint arrives the attitude controller keeps the setpoint it last had.
         q_sp = sample.attitude_setpoint_q
@@ -488,33 +520,52 @@ def _arm_disarm(c: Commander, p: tuple[float, ...], sample: Sample) -> Outcome:
         if c.armed:
             return c, Result.ACCEPTED, ()
         if not forced and not c.can_arm(sample.t):
-            return c, Result.TEMPORARILY_REJECTED, ((CRITICAL, f"Arming denied: {_arming_problem(c, sample.t)}"),)
-        return _arm(c, sample), Result.ACCEPTED, ((INFO, "Armed by external command"),)
+            return c, Result.TEMPORARILY_REJECTED, ((CRITICAL, _arming_refusal(c, sample.t)),)
+        return _arm(c, sample), Result.ACCEPTED, ((INFO, "Armed by external command\t"),)
     if not c.armed:
         return c, Result.ACCEPTED, ()
     if not forced and not (c.landed or sample.on_ground):
         return c, Result.TEMPORARILY_REJECTED, ((CRITICAL, "Disarming denied: not landed"),)
-    return _disarm(c), Result.ACCEPTED, ((INFO, "Disarmed by external command"),)
+    return _disarm(c), Result.ACCEPTED, ((INFO, "Disarmed by external command\t"),)
 
 
-def _arming_problem(c: Commander, t: float) -> str:
+def _arming_refusal(c: Commander, t: float) -> str:
+    if not c.ready(t):
+        return NOT_READY_TEXT
     if c.terminated:
-        return "flight termination active"
+        return "Arming denied: flight termination active"
     if c.mode is Mode.OFFBOARD and not c.offboard_signal(t):
-        return "No offboard signal"
-    return f"{c.mode.label} does not allow arming"
+        return "Arming denied: No offboard signal"
+    return f"Arming denied: {c.mode.label} does not allow arming"
 
 
 def _arm(c: Commander, sample: Sample) -> Commander:
     """Arm; home is set where the vehicle stands, and the mode starts afresh (a takeoff climbs from here)."""
     c = dataclasses.replace(
-        c, armed=True, armed_at=sample.t, took_off=False, home=sample.position, home_yaw=quat.yaw_of(sample.q)
+        c,
+        armed=True,
+        armed_at=sample.t,
+        took_off=False,
+        failsafe=False,
+        home=sample.position,
+        home_yaw=quat.yaw_of(sample.q),
     )
     return _enter(c, c.mode, sample, force=True) if c.mode is not Mode.OFFBOARD else c
 
 
 def _disarm(c: Commander) -> Commander:
-    return dataclasses.replace(c, armed=False, took_off=False)
+    return dataclasses.replace(c, armed=False, took_off=False, failsafe=False)
+
+
+def inject_failsafe(c: Commander, mode: Mode, sample: Sample) -> tuple[Commander, tuple[Notice, ...]]:
+    """A failsafe whose action is ``mode`` (one of :data:`FAILSAFE_MODES`: Hold, Return or Land) triggers now, as
+    PX4's failsafe state machine takes an action without delay. PX4 has no failsafes while disarmed, so then nothing
+    happens; a terminated vehicle stays terminated."""
+    if mode not in FAILSAFE_MODES:
+        raise ValueError(f"a failsafe switches to {', '.join(m.label for m in FAILSAFE_MODES)}, not {mode.label}")
+    if not c.armed or c.terminated:
+        return c, ()
+    return dataclasses.replace(_enter(c, mode, sample), failsafe=True), ((CRITICAL, FAILSAFE_TEXT),)
 
 
 # --- offboard setpoints -------------------------------------------------------------------------------------------
@@ -549,18 +600,22 @@ def update(c: Commander, sample: Sample) -> tuple[Commander, tuple[Notice, ...]]
         if landed:
             changes["landed_at"] = t
             if c.armed and c.took_off:
-                notices = ((INFO, "Landing detected"),)
+                notices = ((INFO, "Landing detected\t"),)
         elif c.armed:
             changes["took_off"] = True
+            notices = ((INFO, "Takeoff detected\t"),)
+    if not c.unstable_reported and c.ready_at > 0.0 and t >= c.ready_at - UNSTABLE_LEAD:
+        changes["unstable_reported"] = True
+        notices = (*notices, (CRITICAL, UNSTABLE_TEXT))
     if changes:
         c = dataclasses.replace(c, **changes)
 
     if c.armed:
         s = c.settings
         if not c.took_off and c.landed and 0.0 < s.disarm_preflight <= t - c.armed_at:
-            return _disarm(c), (*notices, (INFO, "Disarmed by auto preflight disarming"))
+            return _disarm(c), (*notices, (INFO, "Disarmed by auto preflight disarming\t"))
         if c.took_off and c.landed and 0.0 < s.disarm_land <= t - c.landed_at:
-            return _disarm(c), (*notices, (INFO, "Disarmed by landing"))
+            return _disarm(c), (*notices, (INFO, "Disarmed by landing\t"))
         if c.mode is Mode.OFFBOARD and t >= c.offboard_at + s.offboard_loss_timeout + OFFBOARD_FALLBACK_DELAY:
             return _offboard_lost(c, sample), (*notices, (CRITICAL, "Failsafe activated: no offboard signal"))
         c = _progress(c, sample)
@@ -571,7 +626,7 @@ def _offboard_lost(c: Commander, sample: Sample) -> Commander:
     action = c.settings.offboard_loss_action
     if action == _OFFBOARD_LOSS_DISARM:
         return _disarm(c)
-    return _enter(c, _OFFBOARD_LOSS_MODES.get(action, Mode.POSCTL), sample)
+    return dataclasses.replace(_enter(c, _OFFBOARD_LOSS_MODES.get(action, Mode.POSCTL), sample), failsafe=True)
 
 
 def _progress(c: Commander, sample: Sample) -> Commander:

@@ -1,5 +1,5 @@
-"""The telemetry PX4 streams on its ONBOARD (offboard API) link, with its default rates, built from the simulator's
-state at one control tick.
+"""The telemetry PX4 streams on its ONBOARD (offboard API) link and its ground-station link, with their default rates,
+built from the simulator's state at one control tick.
 
 Rates follow ``Mavlink::configure_streams_to_default`` for MAVLINK_MODE_ONBOARD and what a real v1.15 SIH SITL sent
 with no requests (ATTITUDE 100 Hz; ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, HIGHRES_IMU 50; LOCAL_POSITION_NED,
@@ -8,6 +8,11 @@ HOME_POSITION, BATTERY_STATUS 0.5; HEARTBEAT 1 Hz, fixed). GPS_RAW_INT and AUTOP
 asked for (REQUEST_MESSAGE or SET_MESSAGE_INTERVAL). Contents follow PX4's ``streams/*.hpp``; notably ODOMETRY is
 in LOCAL_NED with NED velocity, HIGHRES_IMU.abs_pressure is in Pa as v1.15 writes it, and ATTITUDE_TARGET always
 has type_mask 0 with ``q`` zero until there has been an attitude setpoint.
+
+The ground-station link (PX4 SITL's ``mavlink start -u 18570`` in normal mode, plus the 50 Hz streams
+``px4-rc.mavlink`` adds) gets fewer messages, as a v1.15 SIH SITL sent them: LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
+ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET 50 Hz; GPS_RAW_INT 5; VFR_HUD 4; HEARTBEAT, SYS_STATUS,
+EXTENDED_SYS_STATE, ALTITUDE 1; HOME_POSITION, BATTERY_STATUS 0.5; no HIGHRES_IMU, ODOMETRY, TIMESYNC or SYSTEM_TIME.
 
 A stream is due at a tick when the tick's time has reached its next due time; each send moves that on by one
 interval, so a 100 Hz stream on the 250 Hz tick goes out at 0, 12, 20, 32, 40 ms ... (100 Hz on average, every sample
@@ -42,14 +47,26 @@ CAPABILITIES = (
 )
 """What the stub implements of MAV_PROTOCOL_CAPABILITY (no missions, FTP or position targets)."""
 
-_SENSORS = (
+# SYS_STATUS bits as a PX4 v1.15 SIH SITL sends them (measured): present gyro, mag, baro, AHRS and battery, GPS only
+# once the estimator is ready (about 35 s after boot); enabled adds the RC receiver; health has these and more
+# (accel, differential pressure, motor outputs, obstacle avoidance) from the start, plus PREARM_CHECK while arming is
+# possible. No 3D_ACCEL bit in present or enabled, ever.
+_PRESENT = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
     | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
     | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
     | mavlink.MAV_SYS_STATUS_AHRS
     | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+_GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS
+_ENABLED_EXTRA = mavlink.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+_HEALTH = (
+    _PRESENT
+    | _GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink.MAV_SYS_STATUS_OBSTACLE_AVOIDANCE
 )
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
@@ -91,10 +108,12 @@ def heartbeat(t: Telemetry) -> mavlink.MAVLink_message:
 
 
 def sys_status(t: Telemetry) -> mavlink.MAVLink_message:
-    health = _SENSORS | _PREARM if t.commander.can_arm(t.time_us * 1e-6) else _SENSORS
+    c, now = t.commander, t.time_us * 1e-6
+    present = _PRESENT | _GPS if c.ready(now) else _PRESENT
+    health = _HEALTH | _PREARM if c.can_arm(now) else _HEALTH
     voltage = BATTERY_CELLS * CELL_VOLTAGE_MV
     return mavlink.MAVLink_sys_status_message(
-        _SENSORS | _PREARM, _SENSORS | _PREARM, health, 200, voltage, -1, 100, 0, 0, 0, 0, 0, 0
+        present, present | _ENABLED_EXTRA, health, 200, voltage, -1, 100, 0, 0, 0, 0, 0, 0
     )
 
 
@@ -306,30 +325,34 @@ def autopilot_version(t: Telemetry) -> mavlink.MAVLink_message:
 
 @dataclass(frozen=True, slots=True)
 class Stream:
+    """One message the stub sends: its default rate on the onboard (offboard API) link and on the GCS link (Hz; 0 =
+    off until requested)."""
+
     msg_id: int
-    default_hz: float
+    onboard_hz: float
+    gcs_hz: float
     encode: Encoder
 
 
 STREAMS: tuple[Stream, ...] = (
-    Stream(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0, heartbeat),
-    Stream(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0, sys_status),
-    Stream(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0, extended_sys_state),
-    Stream(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0.5, home_position),
-    Stream(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 0.5, battery_status),
-    Stream(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0, system_time),
-    Stream(mavlink.MAVLINK_MSG_ID_TIMESYNC, 10.0, timesync),
-    Stream(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 50.0, highres_imu),
-    Stream(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, local_position_ned),
-    Stream(mavlink.MAVLINK_MSG_ID_ODOMETRY, 30.0, odometry),
-    Stream(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0, global_position_int),
-    Stream(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 0.0, gps_raw_int),
-    Stream(mavlink.MAVLINK_MSG_ID_ALTITUDE, 10.0, altitude),
-    Stream(mavlink.MAVLINK_MSG_ID_VFR_HUD, 10.0, vfr_hud),
-    Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0, attitude_target),
-    Stream(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0, autopilot_version),
-    Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0, attitude),
-    Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0, attitude_quaternion),
+    Stream(mavlink.MAVLINK_MSG_ID_HEARTBEAT, 1.0, 1.0, heartbeat),
+    Stream(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0, 1.0, sys_status),
+    Stream(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0, 1.0, extended_sys_state),
+    Stream(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0.5, 0.5, home_position),
+    Stream(mavlink.MAVLINK_MSG_ID_BATTERY_STATUS, 0.5, 0.5, battery_status),
+    Stream(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0, 0.0, system_time),
+    Stream(mavlink.MAVLINK_MSG_ID_TIMESYNC, 10.0, 0.0, timesync),
+    Stream(mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, 50.0, 0.0, highres_imu),
+    Stream(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, 50.0, local_position_ned),
+    Stream(mavlink.MAVLINK_MSG_ID_ODOMETRY, 30.0, 0.0, odometry),
+    Stream(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0, 50.0, global_position_int),
+    Stream(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 0.0, 5.0, gps_raw_int),
+    Stream(mavlink.MAVLINK_MSG_ID_ALTITUDE, 10.0, 1.0, altitude),
+    Stream(mavlink.MAVLINK_MSG_ID_VFR_HUD, 10.0, 4.0, vfr_hud),
+    Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0, 50.0, attitude_target),
+    Stream(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0, 0.0, autopilot_version),
+    Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0, 50.0, attitude),
+    Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0, 50.0, attitude_quaternion),
 )
 """Every message the stub can send periodically or on request, in the order a tick sends them: the attitude last,
 so a client that steps on ATTITUDE_QUATERNION (as the lockstep clock expects) already has the tick's position."""
@@ -340,10 +363,12 @@ FIXED_RATE = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT})
 
 
 class Schedule:
-    """When each stream is next due, on the tick grid (integer µs, so the schedule never drifts)."""
+    """When each stream is next due on one link (``gcs``: the ground-station link's rates, else the onboard link's),
+    on the tick grid (integer µs, so the schedule never drifts)."""
 
-    def __init__(self, tick_us: int) -> None:
+    def __init__(self, tick_us: int, gcs: bool = False) -> None:
         self.tick_us = tick_us
+        self._gcs = gcs
         self._interval: dict[int, int | None] = {}
         self._next: dict[int, int] = {}
         for s in STREAMS:
@@ -351,9 +376,9 @@ class Schedule:
             self._next[s.msg_id] = 0
         self._active = tuple(s for s in STREAMS if self._interval[s.msg_id] is not None)
 
-    @staticmethod
-    def _default_interval(s: Stream) -> int | None:
-        return round(1e6 / s.default_hz) if s.default_hz > 0.0 else None
+    def _default_interval(self, s: Stream) -> int | None:
+        hz = s.gcs_hz if self._gcs else s.onboard_hz
+        return round(1e6 / hz) if hz > 0.0 else None
 
     def due(self, now_us: int) -> list[Stream]:
         """The streams to send at the tick at ``now_us``, in send order; marks them sent."""

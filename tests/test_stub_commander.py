@@ -229,7 +229,7 @@ def test_auto_disarm_two_seconds_after_landing():
     c = run(c, 1.28, 3.28)
     assert c.landed and c.armed
     c, notices = cm.update(c, sample(3.31))  # COM_DISARM_LAND = 2 s after landing
-    assert not c.armed and (cm.INFO, "Disarmed by landing") in notices
+    assert not c.armed and (cm.INFO, "Disarmed by landing\t") in notices
 
 
 # --- offboard -------------------------------------------------------------------------------------------------------
@@ -262,6 +262,7 @@ def test_offboard_loss_falls_back_to_position_after_one_and_a_half_seconds():
     assert c.mode is Mode.OFFBOARD
     c, notices = cm.update(c, sample(2.5, -2.0))
     assert c.mode is Mode.POSCTL and c.armed and notices
+    assert c.system_status(2.5) == cm.STATE_CRITICAL  # in failsafe, as PX4 v1.15 SITL said (measured)
     assert cm.plant_command(c, sample(2.5, -2.0)) == PositionCommand((0.0, 0.0, -2.0), (0.0, 0.0, 0.0), 0.0)
     c = cm.on_setpoint(c, ATTITUDE_SP, 2.6)
     c = run(c, 2.6, 3.0, z=-2.0)
@@ -294,6 +295,69 @@ def test_offboard_loss_timeout_is_a_parameter():
     c = run(c, 3.496, 3.5, z=-2.0)
     c, _ = cm.update(c, sample(3.5, -2.0))
     assert c.mode is Mode.POSCTL
+
+
+# --- warm-up and injected failsafes -------------------------------------------------------------------------------
+
+
+def test_warm_up_fails_the_prearm_checks_until_ready_at():
+    c = cm.boot(Settings(), ORIGIN, sample(0.0), ready_at=5.0)
+    assert not c.ready(4.99) and not c.can_arm(4.99) and c.system_status(4.99) == cm.STATE_UNINIT
+    c, result, notices = cm.handle_command(c, cm.CMD_COMPONENT_ARM_DISARM, (1.0,), sample(1.0))
+    assert result is Result.TEMPORARILY_REJECTED and notices == ((cm.CRITICAL, cm.NOT_READY_TEXT),) and not c.armed
+    c, _ = set_mode(c, Mode.OFFBOARD, t=1.0)  # mode changes are fine meanwhile
+    c, _ = set_mode(c, Mode.AUTO_LOITER, t=1.0)
+    assert c.ready(5.0) and c.can_arm(5.0) and c.system_status(5.0) == cm.STATE_STANDBY
+    c, result = command(c, cm.CMD_COMPONENT_ARM_DISARM, 1, t=5.0)
+    assert result is Result.ACCEPTED and c.armed
+
+
+def test_forced_arming_skips_the_warm_up():
+    c = cm.boot(Settings(), ORIGIN, sample(0.0), ready_at=5.0)
+    c, result = command(c, cm.CMD_COMPONENT_ARM_DISARM, 1, FORCE_MAGIC, t=1.0)
+    assert result is Result.ACCEPTED and c.armed
+
+
+@pytest.mark.parametrize(("ready_at", "warned_at"), [(5.0, 3.0), (1.0, 0.0)])
+def test_one_preflight_warning_two_seconds_before_ready(ready_at, warned_at):
+    c = cm.boot(Settings(), ORIGIN, sample(0.0), ready_at=ready_at)
+    texts = []
+    for k in range(round(6.0 / 0.004)):
+        t = k * 0.004
+        c, notices = cm.update(c, sample(t))
+        texts += [(t, n) for n in notices]
+    assert texts == [(pytest.approx(warned_at), (cm.CRITICAL, cm.UNSTABLE_TEXT))]
+
+
+def test_no_warm_up_no_warning():
+    c, notices = cm.update(boot(), sample(0.0))
+    assert notices == () and c.can_arm(0.0)
+
+
+@pytest.mark.parametrize("mode", [Mode.AUTO_LOITER, Mode.AUTO_RTL, Mode.AUTO_LAND])
+def test_an_injected_failsafe_switches_modes_in_px4s_words(mode):
+    c = run(armed_in_offboard(), 0.0, 1.0, z=-5.0)
+    c, notices = cm.inject_failsafe(c, mode, sample(1.0, -5.0))
+    assert c.mode is mode and c.armed and notices == ((cm.CRITICAL, cm.FAILSAFE_TEXT),)
+    assert c.system_status(1.0) == cm.STATE_CRITICAL and cm.FAILSAFE_TEXT == "Failsafe activated\t"
+    assert isinstance(cm.plant_command(c, sample(1.0, -5.0)), PositionCommand)
+    c, result = set_mode(c, Mode.POSCTL, t=1.1, z=-5.0)  # the user takes over
+    assert result is Result.ACCEPTED and c.system_status(1.1) == cm.STATE_ACTIVE
+
+
+def test_no_failsafe_while_disarmed_and_only_hold_return_land():
+    c, notices = cm.inject_failsafe(boot(), Mode.AUTO_RTL, sample(0.0))
+    assert c == boot() and notices == ()
+    with pytest.raises(ValueError, match="not POSCTL"):
+        cm.inject_failsafe(boot(), Mode.POSCTL, sample(0.0))
+
+
+def test_px4_texts_end_with_its_tab():
+    c = armed_in_offboard()
+    c, notices = cm.update(c, sample(0.004, -0.5, on_ground=False))
+    assert notices == ((cm.INFO, "Takeoff detected\t"),)
+    c, _, notices = cm.handle_command(c, cm.CMD_COMPONENT_ARM_DISARM, (0.0, FORCE_MAGIC), sample(0.008, -0.5))
+    assert notices == ((cm.INFO, "Disarmed by external command\t"),)
 
 
 # --- AUTO modes -----------------------------------------------------------------------------------------------------

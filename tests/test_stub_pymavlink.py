@@ -489,7 +489,7 @@ async def fly_in_a_child(seed: int, tmp_path: Path) -> list[tuple[int, tuple[flo
     vehicle = tmp_path / "gusty.toml"
     vehicle.write_text(f"[wind]\nvelocity = {list(GUSTY.velocity)}\ngust_std = {GUSTY.gust_std}\n")
     client = await Client.open()
-    args = ["--speed", "max", "--local-port", "0", "--port", str(client.port), "--seed", str(seed)]
+    args = ["--speed", "max", "--local-port", "0", "--port", str(client.port), "--seed", str(seed), "--warmup", "0"]
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "sitl_stub", *args, "--vehicle", str(vehicle), stdout=subprocess.PIPE
     )
@@ -545,7 +545,7 @@ def test_cli_prints_its_ports_streams_and_exits_cleanly_on_signal(sig):
         )
         try:
             line = proc.stdout.readline()
-            m = re.fullmatch(r"sitl-stub: udp 127\.0\.0\.1:(\d+) -> 127\.0\.0\.1:(\d+)\n", line)
+            m = re.fullmatch(r"sitl-stub: udp 127\.0\.0\.1:(\d+) -> 127\.0\.0\.1:(\d+) gcs off sysid 1\n", line)
             assert m and int(m.group(2)) == port
             parser = mavlink.MAVLink(None)
             data, addr = sock.recvfrom(65536)
