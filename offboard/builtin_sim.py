@@ -7,6 +7,12 @@ its first heartbeat to the app as PX4's offboard link sends to 14540.
 
 With a signing key the simulator signs as the app does. The key goes to it in a file only the user can read
 (``--signing-key-file``), deleted once the simulator is up, because any user of the machine can read a command line.
+
+The simulator is started with ``--parent-pid`` of this process, so it exits within a second of the app's death
+however the app dies (``kill -9`` included): no simulator outlives the app that started it. It always binds free
+ports (tests run beside a real PX4 on PX4's fixed ones); ``instance`` N gives it PX4 SITL instance N's system id
+(N + 1), and ``gcs_port`` adds PX4's ground-station link, sending to that port from a free one (``gcs_local_port``),
+where a test can play the ground station (e.g. command Hold mid-flight).
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-_READY = re.compile(rb"^sitl-stub: udp (\S+):(\d+) -> ")
+_READY = re.compile(rb"^sitl-stub: udp (\S+):(\d+) -> \S+ gcs (?:\S+:(\d+) -> \S+|off) sysid (\d+)")
 START_TIMEOUT_S = 20.0
 
 
@@ -40,13 +46,25 @@ class BuiltinSimulator:
         seed: int = 0,
         vehicle: Path | None = None,
         signing_key: bytes | None = None,
+        instance: int | None = None,
+        gcs_port: int | None = None,
     ) -> None:
         self.args = ["--port", str(port), "--local-port", "0", "--speed", speed, "--seed", str(seed)]
+        self.args += ["--parent-pid", str(os.getpid())]
         if vehicle is not None:
             self.args += ["--vehicle", str(vehicle)]
+        if instance is not None:
+            self.args += ["--instance", str(instance)]
+        if gcs_port is not None:
+            self.args += ["--gcs-port", str(gcs_port)]
         self._signing_key = signing_key
         self.process: asyncio.subprocess.Process | None = None
         self.local_port: int | None = None
+        """The simulator's onboard (offboard API) link port, once started."""
+        self.gcs_local_port: int | None = None
+        """Its ground-station link's port, once started with a ``gcs_port``."""
+        self.sysid: int | None = None
+        """Its MAV_SYS_ID, once started."""
         self.stderr_tail: collections.deque[str] = collections.deque(maxlen=20)
         self._drain: asyncio.Future[None] | None = None
 
@@ -58,6 +76,7 @@ class BuiltinSimulator:
                 "sitl_stub",
                 *self.args,
                 *key_args,
+                stdin=asyncio.subprocess.DEVNULL,
                 stdout=asyncio.subprocess.PIPE,
                 stderr=asyncio.subprocess.PIPE,
             )
@@ -77,6 +96,8 @@ class BuiltinSimulator:
             detail = (err or line).decode(errors="replace").strip().splitlines()
             raise SimulatorError(f"the built-in simulator failed: {detail[-1] if detail else 'no output'}")
         self.local_port = int(match.group(2))
+        self.gcs_local_port = None if match.group(3) is None else int(match.group(3))
+        self.sysid = int(match.group(4))
         self._drain = asyncio.ensure_future(self._keep_stderr())
         return self
 

@@ -32,13 +32,15 @@ import math
 import struct
 import time
 import zlib
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_stub import commander, params, setpoint, streams
 from sitl_stub.clock import DEFAULT_GRACE_S, TICK_S, TICK_US, LockstepClock, make_clock
-from sitl_stub.commander import Result, Sample
+from sitl_stub.commander import Mode, Result, Sample
 from sitl_stub.faults import ChannelStats, DuplexFaults
 from sitl_stub.geo import GeoOrigin
 from sitl_stub.mavlink_io import DEFAULT_FLOOD_LIMIT, Endpoint, FloodLimit, LinkCounters
@@ -47,6 +49,7 @@ from sitl_stub.signing import LinkSigning
 from sitl_stub.vehicle import VehicleConfig
 
 SYSID = 1
+"""The default MAV_SYS_ID (PX4 SITL instance 0; instance N is N + 1)."""
 COMPID = 1
 REMOTE_HOST = "127.0.0.1"
 LOCKSTEP_MESSAGE = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
@@ -93,8 +96,8 @@ def _text(value: bytes | str) -> str:
     return value.rstrip("\x00")
 
 
-def carries_setpoint(data: bytes) -> bool:
-    """Whether a datagram holds a whole SET_ATTITUDE_TARGET for this vehicle, judged from the frame headers and the
+def carries_setpoint(data: bytes, sysid: int = SYSID) -> bool:
+    """Whether a datagram holds a whole SET_ATTITUDE_TARGET for vehicle ``sysid``, judged from the frame headers and the
     target bytes alone (no checksum or signature): lockstep pacing on arrival, ahead of the link faults. MAVLink 2
     drops trailing zero bytes of a payload, so a target byte past the payload's length reads 0."""
     i, n = 0, len(data)
@@ -116,7 +119,7 @@ def carries_setpoint(data: bytes) -> bool:
             at = start + _TARGET_OFFSET
             system = data[at] if length > _TARGET_OFFSET else 0
             component = data[at + 1] if length > _TARGET_OFFSET + 1 else 0
-            if system in (0, SYSID) and component in (0, COMPID):
+            if system in (0, sysid) and component in (0, COMPID):
                 return True
         i = end
     return False
@@ -131,10 +134,39 @@ def _thrust_body(msg: mavlink.MAVLink_message) -> tuple[float, float, float]:
     return _THRUST_BODY.unpack_from(payload, 39)
 
 
+class _Link:
+    """One MAVLink link of the vehicle: its UDP endpoint, whose messages go to ``handle`` with this link (so replies
+    go back the way the request came), and the schedule of the streams it gets."""
+
+    __slots__ = ("endpoint", "schedule")
+
+    def __init__(
+        self,
+        remote: tuple[str, int],
+        sysid: int,
+        handle: Callable[[mavlink.MAVLink_message, _Link], None],
+        *,
+        gcs: bool,
+        **endpoint_options: Any,
+    ) -> None:
+        self.schedule = streams.Schedule(TICK_US, gcs=gcs)
+        self.endpoint = Endpoint(remote, lambda msg, addr: handle(msg, self), sysid, COMPID, **endpoint_options)
+
+    def send(self, messages: Iterable[mavlink.MAVLink_message]) -> None:
+        self.endpoint.send(messages)
+
+
 class Simulator:
     """A PX4-like vehicle on UDP. ``speed`` is a real-time factor or ``"max"`` (lockstep, :mod:`sitl_stub.clock`);
     ``local_port`` 0 takes any free port; ``signing_key`` (32 bytes) turns on MAVLink 2 signing; ``faults`` makes the
-    link bad, drawing from ``seed``; ``flood_limit`` (None: none) caps the parsing each source may cause."""
+    link bad, drawing from ``seed``; ``flood_limit`` (None: none) caps the parsing each source may cause.
+
+    ``sysid`` is the vehicle's MAV_SYS_ID (PX4 SITL instance N: N + 1). ``gcs_port`` adds PX4's ground-station link:
+    a second socket (``gcs_local_port``, 0 = any free port) sending the GCS streams to ``gcs_port`` until a ground
+    station is heard, and taking commands there (acknowledged there) for the same vehicle; no faults or lockstep on
+    it. ``warmup`` s of simulated time pass before the pre-arm checks can pass (:mod:`sitl_stub.commander`).
+    ``failsafes`` are ``(t, mode)`` pairs: at simulated time ``t`` a failsafe switches the armed vehicle to ``mode``
+    (Hold, Return or Land, :func:`sitl_stub.commander.inject_failsafe`)."""
 
     def __init__(
         self,
@@ -151,17 +183,35 @@ class Simulator:
         signing_key: bytes | None = None,
         faults: DuplexFaults | None = None,
         flood_limit: FloodLimit | None = DEFAULT_FLOOD_LIMIT,
+        sysid: int = SYSID,
+        gcs_port: int | None = None,
+        gcs_local_port: int = 0,
+        warmup: float = 0.0,
+        failsafes: Iterable[tuple[float, Mode]] = (),
     ) -> None:
-        if not 0 < port < 65536:
-            raise ValueError(f"port must be 1..65535, got {port}")
-        if not 0 <= local_port < 65536:
-            raise ValueError(f"local port must be 0..65535, got {local_port}")
+        ports = (("port", port, 1), ("local port", local_port, 0), ("GCS local port", gcs_local_port, 0))
+        if gcs_port is not None:
+            ports += (("GCS port", gcs_port, 1),)
+        for name, value, lowest in ports:
+            if not lowest <= value < 65536:
+                raise ValueError(f"{name} must be {lowest}..65535, got {value}")
+        if not 1 <= sysid <= 255:
+            raise ValueError(f"system id must be 1..255, got {sysid}")
+        if not 0.0 <= warmup < math.inf:
+            raise ValueError(f"warm-up must be a finite number of seconds >= 0, got {warmup}")
         if lockstep_message not in streams.BY_ID:
             raise ValueError(f"lockstep message {lockstep_message} is not a stream the stub sends")
+        self._failsafes: list[tuple[int, Mode]] = []  # (µs, mode), soonest first
+        for t, mode in sorted(failsafes, key=lambda f: f[0]):
+            if mode not in commander.FAILSAFE_MODES or not 0.0 <= t < math.inf:
+                raise ValueError(f"a failsafe needs a time >= 0 and Hold, Return or Land, got {t} {mode.label}")
+            self._failsafes.append((round(t * 1e6), mode))
         self.port = port
         self.seed = seed
+        self.sysid = sysid
         self._host = host
         self._requested_local_port = local_port
+        self._requested_gcs_local_port = gcs_local_port
         self._clock = make_clock(speed, lockstep_grace)
         self._lockstep_id = lockstep_message
         self._vehicle = vehicle or VehicleConfig()
@@ -173,26 +223,36 @@ class Simulator:
         self._failure_injection = False
         self._time_us = 0
         self._epoch_us = int(time.time() * 1e6)
-        self._commander = commander.boot(self._settings, self._origin, self._sample())
-        self._schedule = streams.Schedule(TICK_US)
+        self._commander = commander.boot(self._settings, self._origin, self._sample(), ready_at=warmup)
         self._seen: set[tuple[int, int]] = set()
         self.counters = SimCounters()
         self._text_id = 0
         # With uplink faults a setpoint may arrive late or never: lockstep pacing then takes it as it reaches the
         # socket, and its effect comes whenever the faulty link delivers it.
         self._answer_on_arrival = faults is not None and faults.uplink.active
-        self._endpoint = Endpoint(
+        common = {"clock": self._sim_time, "seed": seed, "flood_limit": flood_limit}
+        self._onboard = _Link(
             (REMOTE_HOST, port),
+            sysid,
             self._on_message,
-            SYSID,
-            COMPID,
-            clock=self._sim_time,
+            gcs=False,
             signing=None if signing_key is None else LinkSigning(signing_key),
             faults=faults,
-            seed=seed,
-            flood_limit=flood_limit,
             on_arrival=self._on_arrival if self._answer_on_arrival else None,
+            **common,
         )
+        self._endpoint = self._onboard.endpoint
+        self._gcs: _Link | None = None
+        if gcs_port is not None:
+            self._gcs = _Link(
+                (REMOTE_HOST, gcs_port),
+                sysid,
+                self._on_message,
+                gcs=True,
+                signing=None if signing_key is None else LinkSigning(signing_key),
+                **common,
+            )
+        self._links = (self._onboard,) if self._gcs is None else (self._onboard, self._gcs)
         self._task: asyncio.Task[None] | None = None
         self._handlers = {
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
@@ -208,20 +268,34 @@ class Simulator:
 
     # --- lifecycle -----------------------------------------------------------------------------------------------
     async def start(self) -> None:
-        """Bind the socket and start simulating (the first HEARTBEAT goes out at once)."""
-        await self._endpoint.open(self._host, self._requested_local_port)
+        """Bind the sockets and start simulating (the first HEARTBEAT goes out at once). An ``OSError`` from binding
+        has the address it could not bind as its ``filename``."""
+        await self._open(self._onboard, self._requested_local_port)
+        if self._gcs is not None:
+            try:
+                await self._open(self._gcs, self._requested_gcs_local_port)
+            except BaseException:
+                self._endpoint.close()
+                raise
         if isinstance(self._clock, LockstepClock):
             self._clock.poll = self._endpoint.poll
         self._task = asyncio.get_running_loop().create_task(self._run(), name="sitl-stub")
 
+    async def _open(self, link: _Link, port: int) -> None:
+        try:
+            await link.endpoint.open(self._host, port)
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, f"{self._host}:{port}") from e
+
     async def stop(self) -> None:
-        """Stop simulating and close the socket."""
+        """Stop simulating and close the sockets."""
         task, self._task = self._task, None
         if task is not None:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-        self._endpoint.close()
+        for link in self._links:
+            link.endpoint.close()
 
     async def wait(self) -> None:
         """Run until :meth:`stop` (returns) or a failure of the simulation (raises it)."""
@@ -257,6 +331,16 @@ class Simulator:
     def peer(self) -> tuple[str, int] | None:
         """The client's address once it has been heard."""
         return self._endpoint.peer
+
+    @property
+    def gcs_port(self) -> int | None:
+        """Where the ground-station link sends until a ground station is heard (None: no such link)."""
+        return None if self._gcs is None else self._gcs.endpoint.remote[1]
+
+    @property
+    def gcs_local_port(self) -> int | None:
+        """The ground-station link's own port, once started (None: no such link)."""
+        return None if self._gcs is None else self._gcs.endpoint.local_address[1]
 
     @property
     def time_s(self) -> float:
@@ -307,15 +391,24 @@ class Simulator:
         plant = self._plant
         endpoint = self._endpoint
         endpoint.service()
+        gcs = self._gcs
+        if gcs is not None:
+            gcs.endpoint.service()
         sample = self._sample()
         c, notices = commander.update(self._commander, sample)
+        failsafes = self._failsafes
+        while failsafes and failsafes[0][0] <= now_us:
+            c, more = commander.inject_failsafe(c, failsafes.pop(0)[1], sample)
+            notices += more
         self._commander = c
         command = commander.plant_command(c, sample)
         if command is not plant.command:
             plant.set_command(command)
-        due = self._schedule.due(now_us)
-        if due or notices:
-            out = [m for n in notices for m in self._statustext(*n)]
+        texts = [m for n in notices for m in self._statustext(*n)] if notices else []
+        due = self._onboard.schedule.due(now_us)
+        tel = None
+        if due or texts:
+            out = list(texts)
             tel = self._telemetry()
             lockstep_id = self._lockstep_id
             sync = False
@@ -323,6 +416,11 @@ class Simulator:
                 out.append(stream.encode(tel))
                 sync = sync or stream.msg_id == lockstep_id
             endpoint.send(out, mark=sync)
+        if gcs is not None:
+            gcs_due = gcs.schedule.due(now_us)
+            if gcs_due or texts:
+                tel = tel or self._telemetry()
+                gcs.send([*texts, *(stream.encode(tel) for stream in gcs_due)])
         plant.advance(TICK_S)
         self._time_us = now_us + TICK_US
         return endpoint.take_marked()
@@ -348,27 +446,27 @@ class Simulator:
 
     # --- receiving -----------------------------------------------------------------------------------------------
     def _on_arrival(self, data: bytes) -> None:
-        if carries_setpoint(data):
+        if carries_setpoint(data, self.sysid):
             self._clock.answer()
 
-    def _on_message(self, msg: mavlink.MAVLink_message, addr: tuple[str, int]) -> None:
+    def _on_message(self, msg: mavlink.MAVLink_message, link: _Link) -> None:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if src == (SYSID, COMPID):
+        if src == (self.sysid, COMPID):
             return  # our own messages looped back
         self._seen.add(src)
         handler = self._handlers.get(msg.get_msgId())
         if handler is not None:
-            handler(msg, src)
+            handler(msg, src, link)
 
     def _addressed(self, target_system: int, target_component: int) -> bool:
         """Whether a message is for this vehicle (PX4: its sysid and its compid or 0)."""
-        if target_system == SYSID and target_component in (COMPID, 0):
+        if target_system == self.sysid and target_component in (COMPID, 0):
             return True
         self.counters.foreign += 1
         return False
 
-    def _on_set_attitude_target(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
-        if msg.target_system not in (0, SYSID) or msg.target_component not in (0, COMPID):
+    def _on_set_attitude_target(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
+        if msg.target_system not in (0, self.sysid) or msg.target_component not in (0, COMPID):
             self.counters.foreign += 1
             return
         self.counters.setpoints += 1
@@ -380,65 +478,79 @@ class Simulator:
         sp = setpoint.decode(msg.type_mask, tuple(msg.q), rates, msg.thrust, _thrust_body(msg))
         self._commander = commander.on_setpoint(self._commander, sp, self._time_us * 1e-6)
 
-    def _on_set_mode(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
-        if msg.target_system != SYSID:
+    def _on_set_mode(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
+        if msg.target_system != self.sysid:
             self.counters.foreign += 1
             return
         self._commander, result = commander.set_mode_message(
             self._commander, msg.base_mode, msg.custom_mode, self._sample()
         )
-        self._endpoint.send([self._ack(commander.CMD_DO_SET_MODE, result, src)])
+        link.send([self._ack(commander.CMD_DO_SET_MODE, result, src)])
 
-    def _on_command_long(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_command_long(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._on_command(msg.command, p, msg.target_system, msg.target_component, src)
+        self._on_command(msg.command, p, msg.target_system, msg.target_component, src, link)
 
-    def _on_command_int(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_command_int(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         x = _NAN if msg.x == _INT32_MAX else msg.x * 1e-7
         y = _NAN if msg.y == _INT32_MAX else msg.y * 1e-7
         z = msg.z
         if msg.frame in _GLOBAL_RELATIVE_FRAMES:
             z += self._origin.alt - self._commander.home[2]
         p = (msg.param1, msg.param2, msg.param3, msg.param4, x, y, z)
-        self._on_command(msg.command, p, msg.target_system, msg.target_component, src)
+        self._on_command(msg.command, p, msg.target_system, msg.target_component, src, link)
 
     def _on_command(
-        self, command: int, p: tuple[float, ...], target_system: int, target_component: int, src: tuple[int, int]
+        self,
+        command: int,
+        p: tuple[float, ...],
+        target_system: int,
+        target_component: int,
+        src: tuple[int, int],
+        link: _Link,
     ) -> None:
         broadcast = command in _BROADCAST_COMMANDS
-        if not (target_system == SYSID or (broadcast and target_system == 0)) or not (
+        if not (target_system == self.sysid or (broadcast and target_system == 0)) or not (
             broadcast or target_component in (COMPID, 0)
         ):
             if (target_system, target_component) in self._seen:
                 self.counters.foreign += 1  # forwarded in PX4 SITL, so not for us to answer
             else:
-                self._endpoint.send([self._ack(command, Result.FAILED, src)])
+                link.send([self._ack(command, Result.FAILED, src)])
             return
         self.counters.commands += 1
-        out, result = self._execute(command, p)
+        out, result = self._execute(command, p, link)
         if result is not None:
             out.append(self._ack(command, result, src))
-        self._endpoint.send(out)
+        link.send(out)
 
-    def _execute(self, command: int, p: tuple[float, ...]) -> tuple[list[mavlink.MAVLink_message], Result | None]:
-        """Messages to send and the MAV_RESULT (None: no ack) for a command addressed to the vehicle."""
+    def _execute(
+        self, command: int, p: tuple[float, ...], link: _Link
+    ) -> tuple[list[mavlink.MAVLink_message], Result | None]:
+        """Messages to send back on ``link`` and the MAV_RESULT (None: no ack) for a command addressed to the vehicle;
+        STATUSTEXTs the command causes go out on every link."""
         if command == CMD_REQUEST_MESSAGE:
             return self._request_message(round(p[0]) if math.isfinite(p[0]) else -1)
         if command in _LEGACY_REQUESTS:
             return self._request_message(_LEGACY_REQUESTS[command])
         if command == CMD_SET_MESSAGE_INTERVAL:
             msg_id = round(p[0]) if math.isfinite(p[0]) else -1
-            ok = self._schedule.set_interval(msg_id, p[1], self._time_us)
+            ok = link.schedule.set_interval(msg_id, p[1], self._time_us)
             return [], Result.ACCEPTED if ok else Result.FAILED
         if command == CMD_GET_MESSAGE_INTERVAL:
             msg_id = round(p[0]) if math.isfinite(p[0]) else -1
-            reply = mavlink.MAVLink_message_interval_message(msg_id & 0xFFFF, self._schedule.interval_us(msg_id))
+            reply = mavlink.MAVLink_message_interval_message(msg_id & 0xFFFF, link.schedule.interval_us(msg_id))
             return [reply], Result.ACCEPTED
         if command == CMD_INJECT_FAILURE:
             return [], Result.UNSUPPORTED if self._failure_injection else Result.DENIED
         if command in commander.COMMANDS:
             self._commander, result, notices = commander.handle_command(self._commander, command, p, self._sample())
-            return [m for n in notices for m in self._statustext(*n)], result
+            texts = [m for n in notices for m in self._statustext(*n)]
+            if texts:
+                for other in self._links:
+                    if other is not link:
+                        other.send(texts)
+            return texts, result
         return [], Result.UNSUPPORTED
 
     def _request_message(self, msg_id: int) -> tuple[list[mavlink.MAVLink_message], Result]:
@@ -462,13 +574,13 @@ class Simulator:
     def _ack(command: int, result: Result, src: tuple[int, int]) -> mavlink.MAVLink_message:
         return mavlink.MAVLink_command_ack_message(command, int(result), 0, 0, src[0], src[1])
 
-    def _on_timesync(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_timesync(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         if msg.tc1 == 0:
-            self._endpoint.send([mavlink.MAVLink_timesync_message(self._time_us * 1000, msg.ts1)])
+            link.send([mavlink.MAVLink_timesync_message(self._time_us * 1000, msg.ts1)])
 
-    def _on_ping(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_ping(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         if msg.target_system == 0 and msg.target_component == 0:
-            self._endpoint.send([mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, src[0], src[1])])
+            link.send([mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, src[0], src[1])])
 
     # --- parameters ----------------------------------------------------------------------------------------------
     def _param_value(self, index: int) -> mavlink.MAVLink_message:
@@ -489,30 +601,28 @@ class Simulator:
             _HASH_PARAM.encode("ascii"), as_float, mavlink.MAV_PARAM_TYPE_UINT32, len(self._params), 0xFFFF
         )  # PX4 writes index -1 into the uint16
 
-    def _on_param_request_list(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_param_request_list(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         if self._addressed(msg.target_system, msg.target_component):
-            self._endpoint.send([self._param_hash()] + [self._param_value(i) for i in range(len(self._params))])
+            link.send([self._param_hash()] + [self._param_value(i) for i in range(len(self._params))])
 
-    def _on_param_request_read(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_param_request_read(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         if not self._addressed(msg.target_system, msg.target_component):
             return
         if msg.param_index >= 0:
             if msg.param_index < len(self._params):
-                self._endpoint.send([self._param_value(msg.param_index)])
+                link.send([self._param_value(msg.param_index)])
             else:
-                self._endpoint.send(
-                    self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param ID: {msg.param_index}")
-                )
+                link.send(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param ID: {msg.param_index}"))
             return
         name = _text(msg.param_id)
         if name == _HASH_PARAM:
-            self._endpoint.send([self._param_hash()])
+            link.send([self._param_hash()])
             return
         index = self._params.index(name)
         if index is not None:  # PX4 says nothing about an unknown name
-            self._endpoint.send([self._param_value(index)])
+            link.send([self._param_value(index)])
 
-    def _on_param_set(self, msg: mavlink.MAVLink_message, src: tuple[int, int]) -> None:
+    def _on_param_set(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         if not self._addressed(msg.target_system, msg.target_component):
             return
         name = _text(msg.param_id)
@@ -520,7 +630,7 @@ class Simulator:
             return
         index = self._params.index(name)
         if index is None:
-            self._endpoint.send(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param: {name}"))
+            link.send(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param: {name}"))
             return
         spec = params.SPECS[index]
         value = params.decode_value(msg.param_value, spec.type)
@@ -529,11 +639,11 @@ class Simulator:
             problem = "only while disarmed"
         if problem is not None:
             text = self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{name}: {problem}")
-            self._endpoint.send([*text, self._param_value(index)])
+            link.send([*text, self._param_value(index)])
             return
         self._params = self._params.with_value(index, value)
         self._apply(spec)
-        self._endpoint.send([self._param_value(index)])
+        link.send([self._param_value(index)])
 
     def _apply(self, spec: params.ParamSpec) -> None:
         """Make a changed parameter take effect."""
