@@ -5,7 +5,12 @@ Each try waits ``timeout`` (0.5 s) for a COMMAND_ACK of the same command id from
 parameters are NaN, which PX4 reads as "not set". ``confirmation`` counts the tries, as the MAVLink spec asks. An
 IN_PROGRESS ack stops the retries and extends the wait to ``in_progress_timeout`` (3 s) for the final result.
 
-Acks carry no sequence number, only the command id, so commands with the same id are sent one at a time.
+An ack answers our command when it comes from the autopilot (its system and component), has the command's id, and,
+if it names a requester (COMMAND_ACK's MAVLink 2 extension fields ``target_system``/``target_component``, which PX4
+fills with the command's sender), names us. Zero means "not said" (a MAVLink 1 ack, or an autopilot that leaves the
+extensions out) and is taken as ours. So on a link shared with a ground station (``--forward``, or a radio with
+several senders) the autopilot's answer to the ground station's command of the same id is never taken for ours.
+Acks carry no sequence number, so commands with the same id are sent one at a time.
 """
 
 from __future__ import annotations
@@ -62,8 +67,14 @@ class CommandSender:
         self._locks: dict[int, asyncio.Lock] = {}
 
     def handle_ack(self, msg: MAVLink_message, rx_time: float) -> None:
-        autopilot = self._link.autopilot
-        if autopilot is None or msg.get_srcComponent() != autopilot.component_id:
+        link = self._link
+        autopilot = link.autopilot
+        if (
+            autopilot is None
+            or (msg.get_srcSystem(), msg.get_srcComponent()) != (autopilot.system_id, autopilot.component_id)
+            or (msg.target_system and msg.target_system != link.system_id)
+            or (msg.target_component and msg.target_component != link.component_id)
+        ):
             return
         queue = self._pending.get(msg.command)
         if queue is not None:

@@ -1,26 +1,32 @@
-"""The MAVLink 2 link over UDP on asyncio: find the autopilot, keep it alive with heartbeats, notice when it goes.
+"""The MAVLink 2 link on asyncio: find the autopilot, keep it alive with heartbeats, notice when it goes.
 
-One UDP socket both receives and sends, so a peer that replies to a datagram's source (PX4, MAVSDK) reaches us.
-Each datagram is cut into frames by :mod:`offboard.link.framing` and each frame decoded by pymavlink: garbage, bad
-checksums and truncated frames are counted as bad data and never an exception.
+The bytes travel over a port (:mod:`offboard.link.ports`): UDP (``udpin``, ``udpout``), where one socket both
+receives and sends, so a peer that replies to a datagram's source (PX4, MAVSDK) reaches us; or a byte stream, TCP
+(``tcpout``, ``tcpin``) or a serial line (``serial``). A datagram is cut into frames by
+:mod:`offboard.link.framing` on its own; a byte stream's reads go through a :class:`~offboard.link.framing.FrameStream`,
+which holds back a frame that a read cut off until the next read completes it. Each frame is decoded by pymavlink:
+garbage, bad checksums and truncated frames are counted as bad data and never an exception. Everything after the
+framing is the same on every port.
 
 The autopilot is the first system whose HEARTBEAT comes from component 1 with a vehicle type (not a GCS, onboard
 controller, gimbal or ADS-B receiver) and a real autopilot (not MAV_AUTOPILOT_INVALID), the rule of pymavlink's
-``mavutil`` and of MAVSDK's ``has_autopilot``. Its system id is remembered for the life of the link; messages from
-other systems are counted and dropped. Replies go to the address the autopilot component last spoke from. The
-link is lost when nothing has come from the autopilot component for ``link_timeout`` (3 s, MAVSDK's heartbeat
-timeout) on the injected monotonic clock, and recovered by the next message. Any message counts, not only the 1 Hz
-HEARTBEAT: on a lossy link (20 % loss) three heartbeats in a row go missing every 125 s on average while hundreds
-of telemetry messages a second still prove the autopilot is there, and a flight must not be ended for that.
+``mavutil`` and of MAVSDK's ``has_autopilot``; with ``autopilot_system_id`` it is the one with that system id, and
+the heartbeats of other autopilots are counted and ignored (several vehicles on one link). Its system id is
+remembered for the life of the link; messages from other systems are counted and dropped. Replies go to the address
+the autopilot component last spoke from (on a stream, to its one connection). The link is lost when nothing has come
+from the autopilot component for ``link_timeout`` (3 s, MAVSDK's heartbeat timeout) on the injected monotonic clock,
+and recovered by the next message. Any message counts, not only the 1 Hz HEARTBEAT: on a lossy link (20 % loss)
+three heartbeats in a row go missing every 125 s on average while hundreds of telemetry messages a second still
+prove the autopilot is there, and a flight must not be ended for that.
 
 With a ``signing_key`` (MAVLink 2 signing, :mod:`offboard.link.signing`) everything sent is signed, and whatever
 is not signed with that key, or replays an older timestamp, is counted (``unsigned``, ``bad_signature``,
 ``replayed``) and ignored before anything else looks at it: it discovers nothing, keeps nothing alive, and never
 reaches a subscriber.
 
-A flood cannot take the control loop's turns: asyncio reads one datagram per event-loop turn (so no budget of our
-own is needed), and :mod:`~offboard.link.framing` rejects garbage at C speed, so the socket's queue drains fast and
-genuine telemetry behind a flood is not held up for long.
+A flood cannot take the control loop's turns: asyncio reads one datagram (or one stream read) per event-loop turn
+(so no budget of our own is needed), and :mod:`~offboard.link.framing` rejects garbage at C speed, so the socket's
+queue drains fast and genuine telemetry behind a flood is not held up for long.
 
 The app identifies itself as system 1, component 191 (MAV_COMP_ID_ONBOARD_COMPUTER), type ONBOARD_CONTROLLER,
 autopilot INVALID: a companion computer is a component *of the vehicle*, and PX4 only records onboard-controller
@@ -29,26 +35,32 @@ never clashes with the autopilot (1), whose own sysid/compid is the only source 
 companion-computer default is the same idea (1/195). A vehicle with another MAV_SYS_ID should get a matching
 ``system_id``; commands work either way, since PX4 checks only their target.
 
+``forward`` endpoints (:mod:`offboard.link.forward`) relay ground stations to the autopilot through the link, frame
+by frame and byte for byte, while the app flies.
+
 Every datagram in and out is also handed to ``on_frame`` with its receive or send time, so a recorder can log the
-exact bytes.
+exact bytes; on a byte stream each piece a read completes (a frame, or a run of bad bytes) is handed over on its own,
+so that every record is whole frames as on UDP, and what the pieces hold, in order, is every byte received (but a
+frame still unfinished when the link closes).
 """
 
 from __future__ import annotations
 
 import asyncio
 import dataclasses
-import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal, Self
 
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.dialects.v20.common import MAVLink_message
 
-from offboard.link.framing import split_frames
+from offboard.link.forward import Forward
+from offboard.link.framing import FrameStream, deframe
+from offboard.link.ports import Address, Handlers, LinkError, make_port
 from offboard.link.signing import Check, MessageSigning
-from offboard.link.url import LinkUrl, parse_url
+from offboard.link.url import AnyUrl, parse_link_url
 
 DEFAULT_SYSTEM_ID = 1
 DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -61,22 +73,19 @@ _NOT_VEHICLE_TYPES = frozenset(
     (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_TYPE_ADSB)
 )
 
-Address = tuple[str, int]
 Clock = Callable[[], float]
 MessageHandler = Callable[[list[MAVLink_message], float], None]
 
 
-class LinkError(Exception):
-    """The link cannot do what was asked (bind, resolve, send, find an autopilot); the message is one line."""
-
-
 class NoPeerError(LinkError):
-    """Nothing to send to yet: a udpin link learns its peer from the autopilot's first datagram."""
+    """Nothing to send to yet: a udpin link learns its peer from the autopilot's first datagram, a TCP link needs
+    its connection."""
 
 
 @dataclass(frozen=True, slots=True)
 class Frame:
-    """One datagram exactly as it crossed the socket; ``time`` is the link clock at receive or send (s)."""
+    """One datagram (or, on a byte stream, one frame or run of bad bytes) exactly as it crossed the port; ``time``
+    is the link clock at receive or send (s); ``address`` the peer's (a serial device's is ``(path, baud)``)."""
 
     time: float
     direction: Literal["rx", "tx"]
@@ -96,7 +105,7 @@ class Autopilot:
 
 @dataclass(slots=True)
 class LinkCounters:
-    """Live counts of what the link saw and did."""
+    """Live counts of what the link saw and did. On a byte stream a "datagram" is one read or one write."""
 
     datagrams_in: int = 0
     datagrams_out: int = 0
@@ -110,9 +119,11 @@ class LinkCounters:
     replayed: int = 0  # correctly signed messages not newer than their stream's newest, dropped
     unknown_messages: int = 0  # valid frames of message ids the dialect does not know
     before_discovery: int = 0  # messages dropped because no autopilot heartbeat had been seen yet
-    foreign_system: int = 0  # messages from systems other than the autopilot's
+    foreign_system: int = 0  # messages from systems other than the autopilot's (other autopilots' heartbeats too)
     echoes: int = 0  # messages carrying our own sysid/compid
-    socket_errors: int = 0  # e.g. ICMP port unreachable while the peer is down
+    socket_errors: int = 0  # e.g. ICMP port unreachable while the peer is down, a serial read error
+    send_dropped: int = 0  # messages a backed-up byte stream could not take, not sent
+    connections: int = 0  # byte-stream connections made (a reconnect or a new tcpin client adds one)
     link_losses: int = 0
     link_recoveries: int = 0
 
@@ -133,25 +144,32 @@ def is_autopilot_heartbeat(msg: MAVLink_message) -> bool:
 class MavlinkLink:
     """``async with MavlinkLink("udpin://0.0.0.0:14540") as link: await link.wait_autopilot(10)``.
 
-    ``clock`` (monotonic seconds) stamps every frame and message and drives heartbeats and link loss; tests inject
-    one and call :meth:`poll` after moving it.
+    ``url``: any form of :func:`~offboard.link.url.parse_link_url`. ``autopilot_system_id`` (1-255): fly the
+    autopilot with that system id among several on the link (default: the first one heard). ``forward``: URLs of
+    ground stations to relay (:mod:`offboard.link.forward`). ``clock`` (monotonic seconds) stamps every frame and
+    message and drives heartbeats and link loss; tests inject one and call :meth:`poll` after moving it.
     """
 
     def __init__(
         self,
-        url: LinkUrl | str,
+        url: AnyUrl | str,
         *,
         system_id: int = DEFAULT_SYSTEM_ID,
         component_id: int = DEFAULT_COMPONENT_ID,
+        autopilot_system_id: int | None = None,
+        forward: Sequence[AnyUrl | str] = (),
         clock: Clock = time.monotonic,
         heartbeat_period: float = HEARTBEAT_PERIOD_S,
         link_timeout: float = LINK_TIMEOUT_S,
         on_frame: Callable[[Frame], None] | None = None,
         signing_key: bytes | None = None,
     ) -> None:
-        self.url = parse_url(url) if isinstance(url, str) else url
+        if autopilot_system_id is not None and not 1 <= autopilot_system_id <= 255:
+            raise ValueError(f"autopilot_system_id {autopilot_system_id} is not 1-255")
+        self.url = parse_link_url(url) if isinstance(url, str) else url
         self.system_id = system_id
         self.component_id = component_id
+        self.autopilot_system_id = autopilot_system_id
         self.counters = LinkCounters()
         self.codec = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         """Builds outgoing messages (``link.codec.command_long_encode(...)``) and numbers them (and signs them)."""
@@ -165,10 +183,16 @@ class MavlinkLink:
         self._on_frame = on_frame
         self._handlers: list[MessageHandler] = []
         self._connection_listeners: list[Callable[[bool], None]] = []
-        self._transport: asyncio.DatagramTransport | None = None
+        self._port = make_port(self.url, Handlers(self.handle_datagram, self._error_received, self._stream_connection))
+        self._stream = FrameStream() if self._port.stream else None
+        self.forwards: tuple[Forward, ...] = tuple(
+            Forward(parse_link_url(f) if isinstance(f, str) else f, self._relay_to_autopilot) for f in forward
+        )
+        """The forward endpoints, in the order given; each has its ``url`` and ``counters``."""
         self._ticker: asyncio.Task[None] | None = None
-        self._peer: Address | None = None
+        self._peer: Address | None = None  # UDP: where the autopilot last spoke from (udpout: the URL's address)
         self._autopilot: Autopilot | None = None
+        self._other_autopilots: set[int] = set()
         self._discovered = asyncio.Event()
         self._connected = False
         self._last_heard = -float("inf")
@@ -177,21 +201,20 @@ class MavlinkLink:
     # -- lifecycle -------------------------------------------------------------------------------------------
 
     async def start(self) -> Self:
-        """Bind the socket (udpin: the URL's address; udpout: an ephemeral port) and start heartbeats."""
-        loop = asyncio.get_running_loop()
-        url = self.url
-        if url.mode == "udpin":
-            local: Address = (url.host, url.port)
-        else:
-            local = ("0.0.0.0", 0)
-            self._peer = await _resolve(loop, url)
+        """Open the port (udpin, tcpin: listen on the URL's address; udpout: an ephemeral port; tcpout: start
+        connecting; serial: open the device), then each forward endpoint, and start heartbeats."""
+        opened = []
         try:
-            self._transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), local_addr=local, family=socket.AF_INET
-            )
-        except OSError as exc:
-            raise LinkError(f"cannot open {url}: {exc.strerror or exc}") from None
-        self._ticker = asyncio.create_task(self._tick(), name=f"mavlink-link {url}")
+            for port in (self._port, *self.forwards):
+                await port.open()
+                opened.append(port)
+        except LinkError:
+            for port in reversed(opened):
+                await port.close()
+            raise
+        if not self._port.stream:
+            self._peer = self._port.peer
+        self._ticker = asyncio.create_task(self._tick(), name=f"mavlink-link {self.url}")
         return self
 
     async def close(self) -> None:
@@ -199,9 +222,9 @@ class MavlinkLink:
             self._ticker.cancel()
             await asyncio.gather(self._ticker, return_exceptions=True)
             self._ticker = None
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        for forward in self.forwards:
+            await forward.close()
+        await self._port.close()
 
     async def __aenter__(self) -> Self:
         return await self.start()
@@ -213,19 +236,23 @@ class MavlinkLink:
 
     @property
     def local_address(self) -> Address:
-        if self._transport is None:
-            raise LinkError(f"{self.url} is not open")
-        host, port = self._transport.get_extra_info("sockname")[:2]
-        return host, port
+        """The bound address (UDP, tcpin), the connected socket's (tcpout), or ``(path, baud)`` (serial)."""
+        return self._port.local_address
 
     @property
     def peer_address(self) -> Address | None:
-        """Where datagrams go: the udpout address, then wherever the autopilot last spoke from."""
-        return self._peer
+        """Where messages go: on UDP the udpout address, then wherever the autopilot last spoke from; on a byte
+        stream the connected peer (None while not connected)."""
+        return self._port.peer if self._port.stream else self._peer
 
     @property
     def autopilot(self) -> Autopilot | None:
         return self._autopilot
+
+    @property
+    def other_autopilots(self) -> frozenset[int]:
+        """System ids of the other autopilots whose heartbeats were heard and ignored."""
+        return frozenset(self._other_autopilots)
 
     @property
     def connected(self) -> bool:
@@ -246,25 +273,33 @@ class MavlinkLink:
         """The link clock, s."""
         return self._clock()
 
+    def heard(self) -> str:
+        """What the link has heard, in words, for an error saying why no autopilot was found."""
+        c = self.counters
+        wanted = self.autopilot_system_id
+        if wanted is not None and self._other_autopilots:
+            others = ", ".join(str(s) for s in sorted(self._other_autopilots))
+            return f"heard autopilot system ids {others}, not {wanted}"
+        if c.bad_signature or c.unsigned:  # only counted on a keyed link
+            return f"{c.bad_signature + c.unsigned} frames were unsigned or signed with another key (check the key)"
+        if c.datagrams_in:
+            return f"{c.datagrams_in} datagrams, {c.messages_in} messages, none an autopilot HEARTBEAT"
+        return self._port.status() or "nothing received"
+
     async def wait_autopilot(self, timeout: float) -> Autopilot:
         """The autopilot, once its first heartbeat has arrived; LinkError after ``timeout`` s."""
         try:
             await asyncio.wait_for(self._discovered.wait(), timeout)
         except TimeoutError:
-            c = self.counters
-            heard = (
-                f"{c.datagrams_in} datagrams, {c.messages_in} messages, none an autopilot HEARTBEAT"
-                if c.datagrams_in
-                else "nothing received"
-            )
-            raise LinkError(f"no autopilot on {self.url} within {timeout:g} s ({heard})") from None
+            which = "autopilot" if self.autopilot_system_id is None else f"autopilot {self.autopilot_system_id}"
+            raise LinkError(f"no {which} on {self.url} within {timeout:g} s ({self.heard()})") from None
         assert self._autopilot is not None
         return self._autopilot
 
     def subscribe(self, handler: MessageHandler) -> Callable[[], None]:
-        """Call ``handler(messages, rx_time)`` with each datagram's messages from the autopilot's system, in order;
-        returns an unsubscriber. A datagram is delivered whole so that what the autopilot sent together (a
-        simulator's tick) can be used together."""
+        """Call ``handler(messages, rx_time)`` with each datagram's (each stream read's) messages from the
+        autopilot's system, in order; returns an unsubscriber. A datagram is delivered whole so that what the
+        autopilot sent together (a simulator's tick) can be used together."""
         self._handlers.append(handler)
         return lambda: self._handlers.remove(handler)
 
@@ -277,19 +312,22 @@ class MavlinkLink:
     # -- sending -------------------------------------------------------------------------------------------------
 
     def send(self, msg: MAVLink_message) -> float:
-        """Pack ``msg`` from our sysid/compid and send it to the peer; returns the send time (link clock)."""
-        peer = self._peer
+        """Pack ``msg`` from our sysid/compid and send it to the peer; returns the send time (link clock). A byte
+        stream that is backed up drops it (``send_dropped``)."""
+        peer = self.peer_address
         if peer is None:
+            if self._port.stream:
+                raise NoPeerError(f"{self.url} is not connected: nothing to send to")
             raise NoPeerError(f"no autopilot has spoken on {self.url} yet: nothing to send to")
-        if self._transport is None:
-            raise LinkError(f"{self.url} is not open")
         if self._signing is not None:
             self._signing.stamp(self.codec)
         data = msg.pack(self.codec)
         self.codec.seq = (self.codec.seq + 1) % 256
         t = self._clock()
-        self._transport.sendto(data, peer)
         c = self.counters
+        if not self._port.write(data, peer):
+            c.send_dropped += 1
+            return t
         c.datagrams_out += 1
         c.bytes_out += len(data)
         c.messages_out += 1
@@ -300,7 +338,7 @@ class MavlinkLink:
     def poll(self) -> None:
         """Send the heartbeat if it is due and check for link loss, on the link clock (run every 0.1 s)."""
         now = self._clock()
-        if self._peer is not None and now >= self._next_heartbeat:
+        if self.peer_address is not None and now >= self._next_heartbeat:
             self._send_heartbeat(now)
         if self._connected and now - self._last_heard > self._link_timeout:
             self.counters.link_losses += 1
@@ -319,19 +357,28 @@ class MavlinkLink:
             self.poll()
             await asyncio.sleep(_TICK_S)
 
+    def _relay_to_autopilot(self, data: bytes) -> bool:
+        """A forward endpoint's frames, to the autopilot as they are (not recorded: they are not the app's)."""
+        peer = self.peer_address
+        return peer is not None and self._port.write(data, peer)
+
     # -- receiving -----------------------------------------------------------------------------------------------
 
     def handle_datagram(self, data: bytes, address: Address) -> None:
-        """Take one datagram as if it had just arrived from ``address`` (what the socket calls); never raises for
-        anything in ``data``."""
+        """Take one datagram (on a byte stream: one read) as if it had just arrived from ``address`` (what the port
+        calls); never raises for anything in ``data``."""
         now = self._clock()
         c = self.counters
         c.datagrams_in += 1
         c.bytes_in += len(data)
+        pieces, frames, bad = deframe(self._stream, data)
         if self._on_frame is not None:
-            self._on_frame(Frame(now, "rx", data, address))
-        frames, bad = split_frames(data)
+            for piece in pieces:
+                self._on_frame(Frame(now, "rx", piece, address))
         c.bad_data += bad
+        if frames:
+            for forward in self.forwards:
+                forward.to_gcs(frames)
         accepted = []
         for frame in frames:
             try:
@@ -362,14 +409,16 @@ class MavlinkLink:
             return False
         autopilot = self._autopilot
         if autopilot is None:
+            wanted = self.autopilot_system_id
+            if wanted is not None and sysid != wanted:
+                return self._foreign(msg, kind, sysid)
             if kind != "HEARTBEAT" or not is_autopilot_heartbeat(msg):
                 c.before_discovery += 1
                 return False
             autopilot = self._autopilot = Autopilot(sysid, compid, msg.type, msg.autopilot)
             self._discovered.set()
         elif sysid != autopilot.system_id:
-            c.foreign_system += 1
-            return False
+            return self._foreign(msg, kind, sysid)
         if compid == autopilot.component_id:
             self._peer = address
             self._last_heard = now
@@ -381,6 +430,13 @@ class MavlinkLink:
                 self._send_heartbeat(now)
                 self._set_connected(True)
         return True
+
+    def _foreign(self, msg: MAVLink_message, kind: str, sysid: int) -> bool:
+        """Count a message of another system (and note it if it is another autopilot); it is not ours."""
+        self.counters.foreign_system += 1
+        if kind == "HEARTBEAT" and is_autopilot_heartbeat(msg):
+            self._other_autopilots.add(sysid)
+        return False
 
     def _authentic(self, msg: MAVLink_message, sysid: int, compid: int) -> bool:
         assert self._signing is not None
@@ -401,25 +457,17 @@ class MavlinkLink:
         for listener in self._connection_listeners:
             listener(connected)
 
-    def _error_received(self, exc: Exception) -> None:
+    def _error_received(self, exc: OSError) -> None:
         self.counters.socket_errors += 1
 
-
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, link: MavlinkLink) -> None:
-        self._link = link
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self._link.handle_datagram(data, addr)
-
-    def error_received(self, exc: Exception) -> None:
-        self._link._error_received(exc)
+    def _stream_connection(self, address: Address | None) -> None:
+        """A byte stream's connection came up (``address``) or went (None): a frame the old one left half sent
+        must not be completed by the new one's bytes."""
+        assert self._stream is not None
+        self._stream.reset()
+        if address is not None:
+            self.counters.connections += 1
+            self._next_heartbeat = -float("inf")  # introduce ourselves on the new connection at the next tick
 
 
-async def _resolve(loop: asyncio.AbstractEventLoop, url: LinkUrl) -> Address:
-    try:
-        infos = await loop.getaddrinfo(url.host, url.port, family=socket.AF_INET, type=socket.SOCK_DGRAM)
-    except OSError as exc:
-        raise LinkError(f"cannot resolve {url.host!r} in {url}: {exc.strerror or exc}") from None
-    host, port = infos[0][4][:2]
-    return host, port
+__all__ = ["Autopilot", "Frame", "LinkCounters", "LinkError", "MavlinkLink", "NoPeerError", "is_autopilot_heartbeat"]
