@@ -1,5 +1,5 @@
-"""Bad input everywhere gets one line and exit 2, like a bad plan: connection URLs, vehicle files, signing keys,
-flight-log paths and log files, through the real CLI.
+"""Bad input everywhere gets one line and exit 2, like a bad plan: connection URLs and serial devices, forward
+endpoints and system ids, vehicle files, signing keys, flight-log paths and log files, through the real CLI.
 
 Each case runs ``offboard.cli.main`` in process (the code ``python -m offboard`` runs, without paying an interpreter
 start per case); two cases run ``python -m offboard`` itself to show the entry point reports the same. The line
@@ -44,8 +44,12 @@ def _files(tmp: Path) -> dict[str, Path]:
 CASES = [
     # connection URLs
     (["fly", PLAN, "--connect", "udp://:14540"], "bad connection URL 'udp://:14540': udp:// is deprecated"),
-    (["fly", PLAN, "--connect", "tcp://127.0.0.1:5760"], "tcp is not supported (UDP only)"),
-    (["fly", PLAN, "--connect", "serial:///dev/ttyACM0:57600"], "serial ports are not supported"),
+    (["fly", PLAN, "--connect", "tcp://127.0.0.1:5760"], "tcp:// is deprecated; use tcpout://HOST:5760 to connect"),
+    (["fly", PLAN, "--connect", "tcpout://0.0.0.0:5760"], "0.0.0.0 is not a destination; tcpout needs the address"),
+    (["fly", PLAN, "--connect", "serial:///dev/ttyACM0"], "missing baud rate; expected serial:///dev/NAME:BAUD"),
+    (["fly", PLAN, "--connect", "serial://COM3:57600"], "'COM3' is not absolute (POSIX only"),
+    (["fly", PLAN, "--connect", "serial://FILE:ttyNONE:921600"], "ttyNONE:921600: No such file or directory"),
+    (["fly", PLAN, "--connect", "serial://FILE:a-file:921600"], "a-file:921600: not a serial device"),
     (["fly", PLAN, "--connect", "udpin://:14540"], "empty host; use udpin://0.0.0.0:PORT"),
     (["fly", PLAN, "--connect", "udpout://0.0.0.0:14540"], "0.0.0.0 is not a destination"),
     (["fly", PLAN, "--connect", "udpin://127.0.0.1:70000"], "port 70000 is out of range 0-65535"),
@@ -56,6 +60,14 @@ CASES = [
     (["fly", PLAN, "--connect", "udpin://127.0.0.1"], "missing port"),
     (["fly", PLAN, "--connect", ""], "bad connection URL '': empty"),
     (["fly", PLAN, "--connect", "quic://h:1"], "unknown scheme 'quic'"),
+    # forwarding and several vehicles
+    (["fly", PLAN, "--forward", "udp://:14550"], "--forward bad connection URL 'udp://:14550': udp:// is deprecated"),
+    (["fly", PLAN, "--forward", "serial://FILE:ttyNONE:57600"], "--forward cannot open serial://"),
+    (["fly", PLAN, "--forward", "udpout://h:1", "--forward", "udpout://h:1"], "--forward udpout://h:1 is given twice"),
+    (["fly", PLAN, "--connect", "udpin://0.0.0.0:14540", "--sysid", "0"], "--sysid '0': expected a MAVLink system id"),
+    (["fly", PLAN, "--connect", "udpin://0.0.0.0:14540", "--sysid", "256"], "--sysid '256': expected"),
+    (["fly", PLAN, "--connect", "udpin://0.0.0.0:14540", "--sysid", "one"], "--sysid 'one': expected"),
+    (["fly", PLAN, "--sysid", "2"], "--sysid picks one vehicle among several on the --connect link"),
     # vehicle files
     (["fly", PLAN, "--vehicle", "FILE:missing.toml"], "missing.toml: cannot read: No such file or directory"),
     (["fly", PLAN, "--vehicle", "FILE:folder"], "folder: cannot read: Is a directory"),
@@ -88,10 +100,12 @@ CASES = [
 
 def _resolve(args: list[str], files: dict[str, Path], tmp: Path) -> list[str]:
     def one(arg: str) -> str:
-        if not arg.startswith("FILE:"):
+        # FILE:<name> anywhere in the argument, <name> up to a colon: serial://FILE:tty:57600 is a device path
+        before, marker, rest = arg.partition("FILE:")
+        if not marker:
             return arg
-        name = arg.removeprefix("FILE:")
-        return str(files.get(name, tmp / name))
+        name, colon, after = rest.partition(":")
+        return before + str(files.get(name, tmp / name)) + colon + after
 
     return [one(a) for a in args]
 

@@ -20,7 +20,7 @@ from offboard.builtin_sim import BuiltinSimulator, SimulatorError
 from offboard.cli import UserError
 from offboard.link.signing import SigningKeyError, parse_key_hex, read_key_file
 from offboard.link.transport import LinkError, MavlinkLink
-from offboard.link.url import parse_url
+from offboard.link.url import AnyUrl, SerialUrl, parse_link_url
 from offboard.log.reader import open_log
 from offboard.log.recorder import Recorder
 from offboard.log.schema import LogError
@@ -30,7 +30,7 @@ from offboard.plan.errors import PlanError
 from offboard.plan.feasibility import check_plan
 from offboard.plan.load import load_plan
 from offboard.plan.model import Plan
-from offboard.runner import Flight, FlightError, FlightOptions, FlightResult, Status, connect
+from offboard.runner import ARMABLE_TIMEOUT_S, Flight, FlightError, FlightOptions, FlightResult, Status, connect
 from offboard.vehicle import Vehicle
 
 
@@ -44,8 +44,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--connect",
         metavar="URL",
-        help="autopilot link as MAVSDK spells it: udpin://0.0.0.0:14540 (PX4 SITL's offboard link) or "
-        "udpout://HOST:PORT; without it the built-in simulator is started on free loopback ports",
+        help="autopilot link as MAVSDK spells it: udpin://0.0.0.0:14540 (PX4 SITL's offboard link), "
+        "udpout://HOST:PORT, tcpout://HOST:PORT, tcpin://0.0.0.0:PORT or serial:///dev/ttyACM0:921600; without "
+        "it the built-in simulator is started on free loopback ports",
+    )
+    p.add_argument(
+        "--forward",
+        metavar="URL",
+        action="append",
+        default=[],
+        help="relay a ground station through the link while flying, every frame both ways unchanged, e.g. "
+        "udpout://GCS_HOST:14550 (QGroundControl) or udpin://0.0.0.0:14550; repeatable",
+    )
+    p.add_argument(
+        "--sysid",
+        metavar="N",
+        help="with --connect: fly the autopilot with MAVLink system id N (1-255) among several on the link, "
+        "and speak as system N; the others are ignored (default: the first autopilot heard)",
     )
     p.add_argument("--output", choices=("attitude", "rates"), help="setpoints to send (default: the plan's)")
     p.add_argument(
@@ -68,9 +83,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--armable-timeout",
         type=float,
-        default=60.0,
+        default=ARMABLE_TIMEOUT_S,
         metavar="S",
-        help="how long to wait for the vehicle to be healthy and armable (default 60 s; PX4 SITL needs ~35 s)",
+        help=f"how long to wait for the vehicle to be healthy and armable (default {ARMABLE_TIMEOUT_S:g} s; PX4 "
+        "SITL needs 35-38 s, more on a loaded machine)",
     )
     p.set_defaults(func=run)
 
@@ -78,14 +94,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     plan = _load(args.plan)
     if args.connect is not None:
-        try:
-            parse_url(args.connect)
-        except ValueError as exc:
-            raise UserError(str(exc)) from None
+        _check_url(args.connect, "")
         if args.speed != "1" or args.vehicle is not None:
             raise UserError("--speed and --vehicle set up the built-in simulator: drop them with --connect")
     elif args.speed not in ("1", "max"):
         raise UserError(f"--speed must be 1 or max, got {args.speed!r}")
+    if args.sysid is not None and args.connect is None:
+        raise UserError("--sysid picks one vehicle among several on the --connect link: give --connect as well")
+    forward = [_check_url(url, "--forward ") for url in args.forward]
+    for i, url in enumerate(forward):
+        if url in forward[:i]:
+            raise UserError(f"--forward {url} is given twice")
+    link_options = _link_options(_sysid(args.sysid), forward)
     if args.vehicle is not None:
         _check_vehicle(args.vehicle)
     if not args.armable_timeout > 0:
@@ -99,8 +119,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"{log_path}: cannot create its folder: {exc.strerror or exc}") from None
     options = FlightOptions(output=args.output, armable_timeout_s=args.armable_timeout)
+    forwarded: dict[str, dict[str, int]] = {}
     try:
-        result = asyncio.run(_fly(plan, args, log_path, options, signing_key))
+        result = asyncio.run(_fly(plan, args, log_path, options, signing_key, link_options, forwarded))
     except LogError as exc:
         raise UserError(str(exc)) from None
     except (FlightError, SimulatorError) as exc:
@@ -109,12 +130,52 @@ def run(args: argparse.Namespace) -> int:
         if not log_path.exists():
             return 1
     summary = _summary(log_path)
+    summary["forwarded"] = forwarded
     print(summary_table(summary))
+    for url, counts in forwarded.items():
+        print(
+            f"forwarded {url}: {counts['to_gcs_frames']} frames ({counts['to_gcs_bytes']} bytes) to it, "
+            f"{counts['from_gcs_frames']} frames ({counts['from_gcs_bytes']} bytes) from it"
+        )
     print(f"{'completed' if result.completed else 'NOT completed'}: {result.reason}")
     print(f"log: {log_path}")
     if args.summary is not None:
         args.summary.write_text(json.dumps(summary, indent=2) + "\n")
     return 0 if result.completed and not result.failsafes else 1
+
+
+def _check_url(text: str, option: str) -> AnyUrl:
+    """The link URL ``text`` (given with ``option``), refused in one line if it is malformed or names a serial
+    device that is missing or not usable, before anything starts."""
+    try:
+        url = parse_link_url(text)
+        if isinstance(url, SerialUrl):
+            from offboard.link.serial_port import check_device  # pyserial is loaded only for a serial URL
+
+            check_device(url)
+    except (ValueError, LinkError) as exc:
+        raise UserError(f"{option}{exc}") from None
+    return url
+
+
+def _sysid(text: str | None) -> int | None:
+    if text is None:
+        return None
+    if not (text.isascii() and text.isdigit() and 1 <= int(text) <= 255):
+        raise UserError(f"--sysid {text!r}: expected a MAVLink system id, 1-255")
+    return int(text)
+
+
+def _link_options(sysid: int | None, forward: list[AnyUrl]) -> dict[str, Any]:
+    """What ``offboard fly`` asks of the link beyond its URL (only what differs from the defaults). With ``--sysid``
+    the app also speaks as that system: a companion computer is a component of its vehicle, and an ack the
+    vehicle sends to its own companion names that system."""
+    options: dict[str, Any] = {}
+    if sysid is not None:
+        options.update(autopilot_system_id=sysid, system_id=sysid)
+    if forward:
+        options["forward"] = forward
+    return options
 
 
 def _check_vehicle(path: Path) -> None:
@@ -151,8 +212,15 @@ def _load(path: str) -> Plan:
 
 
 async def _fly(
-    plan: Plan, args: argparse.Namespace, log_path: Path, options: FlightOptions, signing_key: bytes | None
+    plan: Plan,
+    args: argparse.Namespace,
+    log_path: Path,
+    options: FlightOptions,
+    signing_key: bytes | None,
+    link_options: dict[str, Any],
+    forwarded: dict[str, dict[str, int]],
 ) -> FlightResult:
+    """Fly ``plan``; ``forwarded`` is filled with each forward endpoint's counters when the link closes."""
     settings = {
         "vehicle": dataclasses.asdict(plan.vehicle),
         "controller": dataclasses.asdict(plan.controller),
@@ -161,10 +229,11 @@ async def _fly(
     with Recorder(log_path, plan=plan.name, plan_file=args.plan, settings=settings) as recorder:
         async with contextlib.AsyncExitStack() as stack:
             if args.connect is not None:
-                link, vehicle = await connect(args.connect, recorder, signing_key=signing_key)
+                link, vehicle = await connect(args.connect, recorder, signing_key=signing_key, **link_options)
                 stack.push_async_callback(link.close)
             else:
-                link, vehicle = await _builtin(args, recorder, stack, signing_key)
+                link, vehicle = await _builtin(args, recorder, stack, signing_key, link_options)
+            stack.callback(lambda: forwarded.update({str(f.url): f.counters.as_dict() for f in link.forwards}))
             live = _LiveLine() if sys.stderr.isatty() else None
             flight = Flight(plan, vehicle, recorder, options, progress=live.event if live else _progress, status=live)
             loop = asyncio.get_running_loop()
@@ -179,10 +248,14 @@ async def _fly(
 
 
 async def _builtin(
-    args: argparse.Namespace, recorder: Recorder, stack: contextlib.AsyncExitStack, signing_key: bytes | None
+    args: argparse.Namespace,
+    recorder: Recorder,
+    stack: contextlib.AsyncExitStack,
+    signing_key: bytes | None,
+    link_options: dict[str, Any],
 ) -> tuple[MavlinkLink, Vehicle]:
     """Listen on a free loopback port first, then start the simulator sending there, as PX4 sends to 14540."""
-    link = MavlinkLink("udpin://127.0.0.1:0", on_frame=recorder.frame, signing_key=signing_key)
+    link = MavlinkLink("udpin://127.0.0.1:0", on_frame=recorder.frame, signing_key=signing_key, **link_options)
     await link.start()
     stack.push_async_callback(link.close)
     sim = BuiltinSimulator(
