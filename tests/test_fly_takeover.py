@@ -1,0 +1,147 @@
+"""Someone else takes the vehicle mid-plan: a ground station on the simulator's ground-station link commands POSCTL,
+RTL or LAND, or PX4's own failsafe switches to Hold. The app must stop its setpoints at once, never command
+anything again in that flight, say who took over in one line, leave a readable log, and exit 1."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from flight_helpers import PLANS, free_port, offboard_command
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.log.reader import open_log
+from offboard.log.schema import MAVLINK_OUT, EventKind, EventRecord
+
+TIMEOUT_S = 120
+GCS_SYSTEM, GCS_COMPONENT = 255, 190  # QGroundControl's ids
+
+
+def _stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(5)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@pytest.fixture
+def gcs() -> Iterator[socket.socket]:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(10.0)
+    yield s
+    s.close()
+
+
+def _start_stub(app_port: int, gcs_port: int, *extra: str) -> subprocess.Popen:
+    command = [sys.executable, "-m", "sitl_stub", "--speed", "max", "--local-port", "0", "--port", str(app_port)]
+    command += ["--gcs-port", str(gcs_port), "--gcs-local-port", "0", *extra]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _start_app(tmp_path: Path, app_port: int, plan: str) -> subprocess.Popen:
+    command = offboard_command("fly", str(PLANS / plan), "--connect", f"udpin://127.0.0.1:{app_port}")
+    command += ["--log", str(tmp_path / "flight.mcap"), "--summary", str(tmp_path / "summary.json")]
+    return subprocess.Popen(
+        command,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def _wait_for_line(stream, needle: str) -> list[str]:
+    lines = []
+    for line in stream:
+        lines.append(line)
+        if needle in line:
+            return lines
+    raise AssertionError(f"the app ended without printing {needle!r}:\n{''.join(lines)}")
+
+
+def _vehicle_address(gcs: socket.socket) -> tuple[str, int]:
+    """The simulator's ground-station link: where its heartbeats come from."""
+    parser = mavlink.MAVLink(None)
+    while True:
+        data, address = gcs.recvfrom(65535)
+        if any(m.get_type() == "HEARTBEAT" for m in parser.parse_buffer(data) or []):
+            return address
+
+
+def _command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int) -> None:
+    link = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
+    msg = link.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
+    gcs.sendto(msg.pack(link), to)
+
+
+def _after_take_over(log: Path) -> tuple[EventRecord, list[mavlink.MAVLink_message]]:
+    """The take-over event and every message the app sent after it (from the exact bytes logged)."""
+    flight = open_log(log)
+    event = next(r for r in flight.records() if isinstance(r, EventRecord) and r.kind == EventKind.HANDED_OVER)
+    parser = mavlink.MAVLink(None)
+    sent = []
+    for record in flight.records(MAVLINK_OUT):
+        if record.log_time_ns > event.log_time_ns:
+            sent.extend(m for m in parser.parse_buffer(record.data) or [] if m.get_type() != "HEARTBEAT")
+    return event, sent
+
+
+def _finish(app: subprocess.Popen, stub: subprocess.Popen, tmp_path: Path) -> tuple[int, str, dict]:
+    out, err = app.communicate(timeout=TIMEOUT_S)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    return app.returncode, out + err, summary
+
+
+@pytest.mark.parametrize(("mode", "main", "sub"), [("POSCTL", 3, 0), ("AUTO.RTL", 4, 5), ("AUTO.LAND", 4, 6)])
+def test_a_ground_station_taking_the_vehicle_ends_the_flight_for_good(
+    tmp_path: Path, gcs: socket.socket, mode: str, main: int, sub: int
+) -> None:
+    app_port = free_port()
+    stub = _start_stub(app_port, gcs.getsockname()[1])
+    app = _start_app(tmp_path, app_port, "circle.toml")
+    try:
+        vehicle = _vehicle_address(gcs)
+        _wait_for_line(app.stderr, "'circle' (position)")
+        _command_mode(gcs, vehicle, main, sub)
+        code, text, summary = _finish(app, stub, tmp_path)
+    finally:
+        _stop(app)
+        _stop(stub)
+    assert code == 1, text
+    line = f"the autopilot left OFFBOARD for {mode}: control stays with the pilot"
+    assert line in text
+    assert summary["completed"] is False
+    event, sent = _after_take_over(tmp_path / "flight.mcap")
+    assert event.fields["mode"] == mode
+    # Not one setpoint or command after the take-over: the heartbeat (a companion's presence) is all.
+    assert [m.get_type() for m in sent] == []
+
+
+def test_a_px4_failsafe_taking_the_vehicle_is_named_and_obeyed(tmp_path: Path, gcs: socket.socket) -> None:
+    app_port = free_port()
+    # 25 s of simulated time: the 2 s warm-up, the settle window and the circle's take-off are behind by then.
+    stub = _start_stub(app_port, gcs.getsockname()[1], "--failsafe-at", "25:hold")
+    app = _start_app(tmp_path, app_port, "circle.toml")
+    try:
+        code, text, summary = _finish(app, stub, tmp_path)
+    finally:
+        _stop(app)
+        _stop(stub)
+    assert code == 1, text
+    assert "the autopilot left OFFBOARD for AUTO.LOITER: control stays with the pilot" in text
+    assert "Failsafe activated" in text  # PX4's own words, from its STATUSTEXT
+    event, sent = _after_take_over(tmp_path / "flight.mcap")
+    assert any("Failsafe" in t for t in event.fields["statustexts"])
+    assert [m.get_type() for m in sent] == []
+    assert summary["completed"] is False and summary["failsafes"] == []  # not the app's own failsafe
