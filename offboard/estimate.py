@@ -7,6 +7,12 @@ takeoff") while it is still converging: a plan whose origin is taken then starts
 A disarmed vehicle on the ground does not move, so an estimate that still moves is not ready: :func:`unsettled`
 says why, or None once the estimate has held still for a whole window.
 
+PX4's velocity estimate can also disagree with its own position estimate: on v1.15 SIH, by 0.6-0.8 m/s for
+seconds while the position (and the truth) stood still, which a controller trusting the velocity turns into a
+standing position error of ``k_v / k_x`` times the bias (0.35 m measured). :class:`VelocityBias` estimates that
+disagreement from the position estimate itself (complementary filtering: the position's derivative at low
+frequency, the estimator's velocity at high frequency) and :func:`correct_velocity` removes it.
+
 In flight EKF2 resets its position when it re-fuses an aiding source; PX4's own position controller then moves its
 setpoints by the reset's delta (``vehicle_local_position.delta_xy`` / ``delta_z``) so a reset never becomes a
 step. MAVLink's LOCAL_POSITION_NED carries no reset delta, but a reset shows as a jump between consecutive samples
@@ -97,4 +103,56 @@ def position_jump(previous: RigidBodyState, state: RigidBodyState) -> Vec3 | Non
     return d  # type: ignore[return-value]
 
 
-__all__ = ["PositionSample", "SettleCriteria", "position_jump", "unsettled"]
+VELOCITY_BIAS_TIME_S = 1.0
+"""Time constant of the velocity-bias filter: long enough to average the position derivative's noise (positions
+arrive at 30-100 Hz, paired with attitudes a few ms apart), short enough to follow a bias that drifts over
+seconds."""
+_MAX_BIAS_GAP_S = 0.5  # positions further apart than this restart the derivative instead of updating the bias
+
+
+@dataclass(frozen=True, slots=True)
+class VelocityBias:
+    """How far the autopilot's velocity estimate sits from the derivative of its position estimate: ``bias`` (NED
+    m/s, to be added to the velocity), from the states up to ``previous`` (the last state with a new position)."""
+
+    bias: Vec3 = (0.0, 0.0, 0.0)
+    previous: RigidBodyState | None = None
+
+
+def track_velocity_bias(
+    vb: VelocityBias, state: RigidBodyState, time_constant: float = VELOCITY_BIAS_TIME_S
+) -> VelocityBias:
+    """One step of the filter: on each new position, ``bias += a ((x - x0)/dt - (v0 + v)/2 - bias)`` with
+    ``a = dt / time_constant`` (at most 1). The trapezoid ``(v0 + v)/2`` is the exact mean velocity under constant
+    acceleration, so a true velocity estimate leaves the bias at zero. A position that repeats (paired with a newer
+    attitude), a gap, or a reset (:func:`position_jump`) does not update it."""
+    previous = vb.previous
+    if previous is not None and previous.x == state.x:
+        return vb
+    if previous is None:
+        return VelocityBias(vb.bias, state)
+    dt = state.t - previous.t
+    if not 0.0 < dt <= _MAX_BIAS_GAP_S or position_jump(previous, state) is not None:
+        return VelocityBias(vb.bias, state)
+    a = min(dt / time_constant, 1.0)
+    x0, x1, v0, v1, b = previous.x, state.x, previous.v, state.v, vb.bias
+    bias = tuple(b[i] + a * ((x1[i] - x0[i]) / dt - 0.5 * (v0[i] + v1[i]) - b[i]) for i in range(3))
+    return VelocityBias(bias, state)  # type: ignore[arg-type]
+
+
+def correct_velocity(state: RigidBodyState, vb: VelocityBias) -> RigidBodyState:
+    """``state`` with the velocity bias removed."""
+    b = vb.bias
+    v = state.v
+    return RigidBodyState(state.t, state.x, (v[0] + b[0], v[1] + b[1], v[2] + b[2]), state.R, state.Omega)
+
+
+__all__ = [
+    "PositionSample",
+    "SettleCriteria",
+    "VelocityBias",
+    "correct_velocity",
+    "position_jump",
+    "track_velocity_bias",
+    "unsettled",
+]

@@ -17,7 +17,9 @@ the vehicle clock, while the vehicle is in the air (the ground holds a vehicle t
 integrator would only wind up against it) and in the translational modes; attitude segments hold it. Position
 resets of the estimate (:func:`offboard.estimate.position_jump`) move the reference with them
 (:meth:`~offboard.plan.sequencer.Sequencer.shift`) and the hover-thrust filter's ground with it. Both are functions
-of the state sequence alone, so ``replay --rerun`` reproduces them.
+of the state sequence alone, so ``replay --rerun`` reproduces them. So is the velocity the controller uses: the
+estimate's, less its disagreement with the position estimate's derivative
+(:class:`offboard.estimate.VelocityBias`), which PX4 SIH shows at up to 0.8 m/s.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from dataclasses import dataclass
 from offboard.control.lee import ControlOutput, Integral, attitude_control, position_control, velocity_control
 from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint, attitude_setpoint, rate_setpoint
 from offboard.control.thrust import HoverThrustParams, HoverThrustTracker, ThrustModel, track
-from offboard.estimate import position_jump
+from offboard.estimate import VelocityBias, correct_velocity, position_jump, track_velocity_bias
 from offboard.geometry import ZERO3, Vec3
 from offboard.plan.model import Plan
 from offboard.plan.sequencer import Sequencer, SequencerOutput
@@ -79,9 +81,15 @@ class ControlPipeline:
         self._integral = plan.controller.integral
         self._e_i: Vec3 = ZERO3
         self._previous: RigidBodyState | None = None
+        self._velocity_bias = VelocityBias()
+        # The plan's tilt limit bounds the commanded thrust direction too (lee._limit_tilt), not only the reference.
+        self._max_tilt = plan.limits.max_tilt
 
     def step(self, state: RigidBodyState) -> Step:
         reset = self._find_reset(state)
+        raw = state
+        self._velocity_bias = track_velocity_bias(self._velocity_bias, raw)
+        state = correct_velocity(raw, self._velocity_bias)
         tracker = self._track(state)
         if self.estimated:
             self.thrust_model = ThrustModel.from_estimate(
@@ -96,13 +104,13 @@ class ControlPipeline:
             assert isinstance(ref, TrajectoryPoint)
             law = position_control if seq.mode == "position" else velocity_control
             integral = self._integrate(state, ref, seq.mode == "position", tracker.in_air)
-            out = law(state, ref, self._vehicle, self._gains, integral)
+            out = law(state, ref, self._vehicle, self._gains, integral, self._max_tilt)
         if seq.output == "rates":
             setpoint: Setpoint = rate_setpoint(out, state, self.thrust_model)
         else:
             setpoint = attitude_setpoint(out, self.thrust_model)
         self._last_thrust = self.thrust_model.relative(setpoint.thrust)
-        self._previous = state
+        self._previous = raw
         force = ZERO3
         if self._integral is not None:
             force = tuple(-k * e for k, e in zip(self._integral.k_i, self._e_i, strict=True))  # type: ignore[assignment]

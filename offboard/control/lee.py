@@ -120,16 +120,18 @@ def position_control(
     vehicle: VehicleParams,
     gains: Gains,
     integral: Integral | None = None,
+    max_tilt: float | None = None,
 ) -> ControlOutput:
     """Position mode: ``A = -k_x e_x - k_v e_v - m g e3 + m x_d''``, ``f = -A . R e3``, ``b3c = -A/|A|``,
     ``R_c = [b2c x b3c, b2c, b3c]`` with ``b2c = b3c x b1d / |b3c x b1d|``, and ``M`` from the attitude law with
     (R_c, Omega_c, Omega_c') (CDC 2010, position controlled flight mode). A vehicle with drag adds ``drag x_d'`` to
     ``A``, which cancels the drag at the reference velocity (an addition to the paper). With ``integral``, ``A``
-    also gains ``-k_i sat(e_i)`` (:class:`Integral`); without it the law is the paper's to the bit."""
+    also gains ``-k_i sat(e_i)`` (:class:`Integral`); with ``max_tilt`` (rad) the commanded thrust direction is held
+    within that tilt (:func:`_limit_tilt`). Without either the law is the paper's to the bit."""
     x, v = state.x, state.v
     e_x = (x[0] - ref.x[0], x[1] - ref.x[1], x[2] - ref.x[2])
     e_v = (v[0] - ref.v[0], v[1] - ref.v[1], v[2] - ref.v[2])
-    return _translational(state, e_x, e_v, gains.k_x, ref, vehicle, gains, integral)
+    return _translational(state, e_x, e_v, gains.k_x, ref, vehicle, gains, integral, max_tilt)
 
 
 def velocity_control(
@@ -138,15 +140,16 @@ def velocity_control(
     vehicle: VehicleParams,
     gains: Gains,
     integral: Integral | None = None,
+    max_tilt: float | None = None,
 ) -> ControlOutput:
     """Velocity mode (arXiv:1003.2005): ``A = -k_v e_v - m g e3 + m v_d'``, plus ``drag v_d`` for a vehicle with
     drag (an addition to the paper), then as the position mode.
 
     ``ref.v``, ``ref.a``, ``ref.j``, ``ref.s`` are v_d and its first three derivatives; ``ref.x`` is ignored and
-    ``e_x`` is reported as zeros. ``integral`` as in :func:`position_control`."""
+    ``e_x`` is reported as zeros. ``integral`` and ``max_tilt`` as in :func:`position_control`."""
     v = state.v
     e_v = (v[0] - ref.v[0], v[1] - ref.v[1], v[2] - ref.v[2])
-    return _translational(state, ZERO3, e_v, ZERO3, ref, vehicle, gains, integral)
+    return _translational(state, ZERO3, e_v, ZERO3, ref, vehicle, gains, integral, max_tilt)
 
 
 def attitude_control(
@@ -168,6 +171,7 @@ def _translational(
     vehicle: VehicleParams,
     gains: Gains,
     integral: Integral | None = None,
+    max_tilt: float | None = None,
 ) -> ControlOutput:
     """Thrust, commanded attitude and its analytic derivatives, then the attitude law (docs/controller.md).
 
@@ -205,6 +209,10 @@ def _translational(
         u0 += ki0 * ei0
         u1 += ki1 * ei1
         u2 += ki2 * ei2
+    limit = max_tilt is not None and _tilt_exceeds(u0, u1, u2, max_tilt)
+    if limit:
+        raw = (u0, u1, u2)
+        u0, u1, u2 = _limit_tilt(raw, ZERO3, ZERO3, max_tilt)[0]  # type: ignore[arg-type]
     f = u0 * r02 + u1 * r12 + u2 * r22
     d30 = w1 * r00 - w0 * r01
     d31 = w1 * r10 - w0 * r11
@@ -229,6 +237,9 @@ def _translational(
             du1 += ki1 * (ev1 + c1 * ex1)
         if live2:
             du2 += ki2 * (ev2 + c1 * ex2)
+    if limit:
+        raw_d = (du0, du1, du2)
+        du0, du1, du2 = _limit_tilt(raw, raw_d, ZERO3, max_tilt)[1]  # type: ignore[arg-type]
     dfm = (du0 * r02 + du1 * r12 + du2 * r22 + u0 * d30 + u1 * d31 + u2 * d32) / m
     ej0 = -dfm * r02 - fm * d30 - dm * acc0 - j0
     ej1 = -dfm * r12 - fm * d31 - dm * acc1 - j1
@@ -244,6 +255,8 @@ def _translational(
         if live2:
             ddu2 += ki2 * (ea2 + c1 * ev2)
 
+    if limit:
+        ddu0, ddu1, ddu2 = _limit_tilt(raw, raw_d, (ddu0, ddu1, ddu2), max_tilt)[2]  # type: ignore[arg-type]
     nn = u0 * u0 + u1 * u1 + u2 * u2
     lim = _FORCE_EPS * m * g
     if nn > lim * lim:
@@ -327,6 +340,37 @@ def _unit(
         (ddu0 - p2 * du0 - r * u0) * inv,
         (ddu1 - p2 * du1 - r * u1) * inv,
         (ddu2 - p2 * du2 - r * u2) * inv,
+    )
+
+
+_MIN_VERTICAL = 0.1  # of |u|: the least vertical share of the thrust vector a tilt limit keeps (84° at most)
+
+
+def _tilt_exceeds(u0: float, u1: float, u2: float, max_tilt: float) -> bool:
+    """Whether the thrust vector ``u`` (NED, ``u2 > 0`` pushing up) is tilted beyond ``max_tilt`` from vertical."""
+    return u2 <= 0.0 or math.hypot(u0, u1) > u2 * math.tan(max_tilt)
+
+
+def _limit_tilt(u: Vec3, du: Vec3, ddu: Vec3, max_tilt: float) -> tuple[Vec3, Vec3, Vec3]:
+    """The thrust vector held to ``max_tilt`` with altitude first, as PX4's position controller limits its thrust
+    (``ControlMath::limitTilt`` keeps the vertical demand and gives the horizontal what the tilt leaves):
+    ``u_xy -> tan(max_tilt) u_z n``, ``n = u_xy / |u_xy|``, with the derivatives of that expression
+    (``tan(max_tilt) (u_z' n + u_z n')`` and ``tan(max_tilt) (u_z'' n + 2 u_z' n' + u_z n'')``) so the analytic
+    Omega_c chain stays exact where the limit holds. A vertical demand at or below zero (asking to fall faster
+    than g) is raised to ``_MIN_VERTICAL`` of the vector's size, held constant for this step."""
+    h = math.hypot(u[0], u[1])
+    z, dz, ddz = u[2], du[2], ddu[2]
+    floor = _MIN_VERTICAL * math.sqrt(h * h + z * z)
+    if z < floor:
+        z, dz, ddz = floor, 0.0, 0.0
+    if not h > 0.0:
+        return (0.0, 0.0, z), (0.0, 0.0, dz), (0.0, 0.0, ddz)
+    n0, n1, _, dn0, dn1, _, ddn0, ddn1, _ = _unit(u[0], u[1], 0.0, du[0], du[1], 0.0, ddu[0], ddu[1], 0.0, h * h)
+    k = math.tan(max_tilt)
+    return (
+        (k * z * n0, k * z * n1, z),
+        (k * (dz * n0 + z * dn0), k * (dz * n1 + z * dn1), dz),
+        (k * (ddz * n0 + 2.0 * dz * dn0 + z * ddn0), k * (ddz * n1 + 2.0 * dz * dn1 + z * ddn1), ddz),
     )
 
 
