@@ -5,20 +5,23 @@ streams and the clock.
         print(sim.local_port)       # where the vehicle sends from (and listens)
         await sim.wait()            # runs until stopped (or until its task fails)
 
-It talks as PX4's offboard link does (sysid 1, compid 1; HEARTBEAT type 2, autopilot 12) and answers as PX4's
+It talks as PX4's offboard link does (sysid 1 by default, compid 1; HEARTBEAT type 2, autopilot 12) and, with a
+``gcs_port``, as PX4 SITL's ground-station link too: a second socket with the GCS stream rates, taking commands for
+the same vehicle and acknowledging them there, while STATUSTEXTs go out on both. It answers as PX4's
 ``mavlink`` module (``mavlink_receiver.cpp``, ``handle_message_command_both``): a command whose target is not this
 vehicle is acknowledged FAILED unless that target has been heard on the link (SITL forwards such commands, so they
 are ignored); REQUEST_MESSAGE sends the message *before* its ACCEPTED; SET_MESSAGE_INTERVAL answers FAILED for
 HEARTBEAT or an unknown message; commands neither the mavlink module nor the commander know are UNSUPPORTED.
 TIMESYNC requests (``tc1 == 0``) are answered with the vehicle's time, PING requests (target 0/0) echoed.
 
-Each control tick the commander runs on the plant's state, chooses the plant's command, the telemetry due goes out,
-and the physics advances one tick; :mod:`sitl_stub.clock` paces the ticks. Messages are handled as they arrive,
-against the state at the current tick.
+Each control tick the commander runs on the plant's state, chooses the plant's command, the telemetry due goes out
+(of the estimate, :mod:`sitl_stub.estimator`, when the vehicle's estimator is enabled; the truth otherwise), and
+the physics advances one tick; :mod:`sitl_stub.clock` paces the ticks. Messages are handled as they arrive,
+against the state at the current tick. docs/simulator.md describes the warm-up, the links and the estimator.
 
 Only messages addressed to the vehicle act (PX4's rule): SET_ATTITUDE_TARGET, SET_MODE and the parameter protocol
 for another system or component are ignored and counted as ``foreign``; the sender's own ids do not matter, except
-that messages claiming to come from the vehicle itself (sysid 1, compid 1) are ignored as PX4 ignores its own.
+that messages claiming to come from the vehicle itself (its sysid, compid 1) are ignored as PX4 ignores its own.
 
 Link faults (``faults``) run on simulated time, so a 50 ms latency is 50 ms of the vehicle's time at any speed and in
 lockstep; the flood limit (``flood_limit``) too. Both, and signing, are described in docs/faults.md.
@@ -41,10 +44,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_stub import commander, params, setpoint, streams
 from sitl_stub.clock import DEFAULT_GRACE_S, TICK_S, TICK_US, LockstepClock, make_clock
 from sitl_stub.commander import Mode, Result, Sample
+from sitl_stub.estimator import Estimator
 from sitl_stub.faults import ChannelStats, DuplexFaults
 from sitl_stub.geo import GeoOrigin
 from sitl_stub.mavlink_io import DEFAULT_FLOOD_LIMIT, Endpoint, FloodLimit, LinkCounters
 from sitl_stub.plant import Plant
+from sitl_stub.rigid_body import BodyState
 from sitl_stub.signing import LinkSigning
 from sitl_stub.vehicle import VehicleConfig
 
@@ -217,6 +222,9 @@ class Simulator:
         self._vehicle = vehicle or VehicleConfig()
         self._origin = origin or GeoOrigin()
         self._plant = Plant(self._vehicle, seed)
+        estimator = self._vehicle.estimator
+        self._estimator = Estimator(estimator, seed, warmup) if estimator.enabled else None
+        self._estimate = self._plant.state
         self._params = params.Params.defaults(self._vehicle, commander.Settings())
         self._settings = self._params.settings(commander.Settings())
         self._fwdextsp = True
@@ -358,7 +366,13 @@ class Simulator:
 
     @property
     def plant(self) -> Plant:
+        """The simulated vehicle; its ``state`` is the truth."""
         return self._plant
+
+    @property
+    def estimate(self) -> BodyState:
+        """The state the telemetry reports at the current tick: the truth, or the estimator's view of it."""
+        return self._estimate if self._estimator is not None else self._plant.state
 
     @property
     def link_counters(self) -> LinkCounters:
@@ -404,6 +418,8 @@ class Simulator:
         command = commander.plant_command(c, sample)
         if command is not plant.command:
             plant.set_command(command)
+        if self._estimator is not None:
+            self._estimate = self._estimator.step(sample.t, plant.state)
         texts = [m for n in notices for m in self._statustext(*n)] if notices else []
         due = self._onboard.schedule.due(now_us)
         tel = None
@@ -434,7 +450,7 @@ class Simulator:
         p = self._plant
         return streams.Telemetry(
             self._time_us,
-            p.state,
+            self.estimate,
             p.specific_force_frd,
             self._commander,
             p.attitude_setpoint_q,
@@ -442,6 +458,7 @@ class Simulator:
             p.thrust_setpoint,
             self._origin,
             self._epoch_us,
+            0 if self._estimator is None else self._estimator.reset_counter,
         )
 
     # --- receiving -----------------------------------------------------------------------------------------------

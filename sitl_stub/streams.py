@@ -83,8 +83,9 @@ _MAX_INTERVAL_US = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
 
 @dataclass(frozen=True, slots=True)
 class Telemetry:
-    """What the vehicle reports at one tick: time since boot (µs), the estimate (here the true state), the IMU's
-    specific force, the commander, the controllers' setpoints, and the frame origin."""
+    """What the vehicle reports at one tick: time since boot (µs), the estimate (the true state unless the vehicle's
+    estimator is enabled), the IMU's specific force, the commander, the controllers' setpoints, the frame origin,
+    and how many times the estimate has been reset."""
 
     time_us: int
     state: BodyState
@@ -95,6 +96,7 @@ class Telemetry:
     thrust_setpoint: float
     origin: GeoOrigin
     unix_epoch_us: int = 0
+    reset_counter: int = 0
 
 
 Encoder = Callable[[Telemetry], mavlink.MAVLink_message]
@@ -163,7 +165,7 @@ def odometry(t: Telemetry) -> mavlink.MAVLink_message:
         w[2],
         _POSE_COV,
         _VEL_COV,
-        0,
+        t.reset_counter & 0xFF,
         mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
         0,
     )

@@ -1,4 +1,5 @@
-"""Vehicle description for the simulator: airframe, rotors, PX4-like inner-loop gains, loop rates and wind.
+"""Vehicle description for the simulator: airframe, rotors, PX4-like inner-loop gains, loop rates, wind, and the
+errors of the state estimate it reports.
 
 Defaults are PX4's SIH quadrotor (``simulator_sih`` parameters) and PX4's multicopter controller defaults (MC_*,
 MPC_*, IMU_*), so an unconfigured stub flies like a stock PX4 SIH SITL. Fields that mirror a PX4 parameter keep its
@@ -128,6 +129,19 @@ class Wind:
 
 
 @dataclass(frozen=True, slots=True)
+class Estimator:
+    """What PX4's EKF2 makes of the truth, as the telemetry reports it (:mod:`sitl_stub.estimator`); off by default,
+    when the telemetry is the truth. Values from a PX4 v1.15 SIH SITL standing still (docs/simulator.md)."""
+
+    enabled: bool = False
+    startup_offset_std: Vec3 = (5.0, 5.0, 1.0)  # m per NED axis: the estimate before GPS fusion (reset at warm-up end)
+    position_noise_std: float = 0.02  # m per axis, white per tick
+    velocity_noise_std: float = 0.02  # m/s per axis, white per tick
+    vertical_bias_std: float = 0.3  # m: the slow wander of the height estimate (Gauss-Markov)
+    vertical_bias_time_constant: float = field(default=20.0, metadata=_POSITIVE)  # s
+
+
+@dataclass(frozen=True, slots=True)
 class VehicleConfig:
     name: str = "sih_quadx"
     airframe: Airframe = Airframe()
@@ -137,6 +151,7 @@ class VehicleConfig:
     position: PositionGains = PositionGains()
     loops: LoopRates = LoopRates()
     wind: Wind = Wind()
+    estimator: Estimator = Estimator()
 
     @property
     def hover_thrust(self) -> float:
@@ -179,6 +194,10 @@ def _build(cls: type, data: dict[str, Any], base: Any, path: Path, prefix: str) 
 
 
 def _leaf(hint: Any, value: Any, meta: Any, path: Path, name: str) -> Any:
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise VehicleFileError(f"{path}: {name}: expected true or false, got {type(value).__name__}")
+        return value
     if hint is str:
         if not isinstance(value, str) or not value:
             raise VehicleFileError(f"{path}: {name}: expected a non-empty string")
