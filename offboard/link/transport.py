@@ -280,10 +280,11 @@ class MavlinkLink:
         if wanted is not None and self._other_autopilots:
             others = ", ".join(str(s) for s in sorted(self._other_autopilots))
             return f"heard autopilot system ids {others}, not {wanted}"
-        if c.bad_signature or c.unsigned:  # only counted on a keyed link
-            return f"{c.bad_signature + c.unsigned} frames were unsigned or signed with another key (check the key)"
         if c.datagrams_in:
-            return f"{c.datagrams_in} datagrams, {c.messages_in} messages, none an autopilot HEARTBEAT"
+            heard = f"{c.datagrams_in} datagrams, {c.messages_in} messages, none an autopilot HEARTBEAT"
+            if c.bad_signature or c.unsigned:  # only counted on a keyed link
+                heard += f"; {c.bad_signature + c.unsigned} were unsigned or signed with another key (check the key)"
+            return heard
         return self._port.status() or "nothing received"
 
     async def wait_autopilot(self, timeout: float) -> Autopilot:
