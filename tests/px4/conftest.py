@@ -12,7 +12,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from px4_sitl import ENV_VAR, SKIP_REASON, Px4, Runtime, RuntimeNotFound, find_runtime, running_px4
+from px4_sitl import (
+    ENV_VAR,
+    SKIP_REASON,
+    SOUND_ESTIMATE_PARAMS,
+    Px4,
+    Runtime,
+    RuntimeNotFound,
+    find_runtime,
+    running_px4,
+)
 
 # (test, figure, value) rows for the end-of-run report
 REPORT: list[tuple[str, str, str]] = []
@@ -38,7 +47,15 @@ def px4_runtime() -> Runtime:
 
 @pytest.fixture
 def px4(px4_runtime: Runtime, tmp_path: Path) -> Iterator[Px4]:
-    """A fresh PX4 SITL for this test (its own work folder, the first free instance), stopped by PID after it."""
+    """A fresh PX4 SITL for this test (its own work folder, the first free instance) with the EKF2 parameters that
+    make SIH's estimate sound (:data:`px4_sitl.SOUND_ESTIMATE_PARAMS`), stopped by PID after it."""
+    with running_px4(px4_runtime, tmp_path / "px4", params=SOUND_ESTIMATE_PARAMS) as sitl:
+        yield sitl
+
+
+@pytest.fixture
+def stock_px4(px4_runtime: Runtime, tmp_path: Path) -> Iterator[Px4]:
+    """A fresh PX4 SITL with PX4's own parameters, as a new user starts it."""
     with running_px4(px4_runtime, tmp_path / "px4") as sitl:
         yield sitl
 

@@ -19,7 +19,7 @@ import os
 import signal
 import socket
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -77,12 +77,33 @@ def free_instance() -> int:
     raise RuntimeError("no free PX4 SITL instance: ports 14540-14549 / 14580-14589 / 18570-18579 are all taken")
 
 
-def _bin_folder(runtime: Runtime, folder: Path) -> Path:
-    """``folder/px4`` -> the runtime's binary, and every ``px4-*`` alias as a symlink to it."""
+SOUND_ESTIMATE_PARAMS: dict[str, float] = {
+    "EKF2_GPS_CTRL": 5,  # GPS position and velocity, not GPS height (0.49 m of noise on SIH's GPS altitude)
+    "EKF2_BARO_NOISE": 0.2,  # SIH's baro has 0.08 m of noise, not the 3.5 m EKF2 assumes: height from the baro
+    "EKF2_ACC_NOISE": 1.0,  # SIH's accelerometer noise is 0.5-1.8 m/s² (EKF2 assumes 0.35; 1.0 is its maximum)
+    "EKF2_GYR_NOISE": 0.1,  # SIH's gyro noise is 0.02-0.10 rad/s (EKF2 assumes 0.015; 0.1 is its maximum)
+    "EKF2_GRAV_NOISE": 0.4,  # tilt alignment in ~11 s instead of 33 s, with no pre-arm drop-outs measured
+}
+"""EKF2 parameters that make PX4 v1.15 SIH's estimate sound for testing: its simulated sensors are far noisier (or,
+for the baro, far quieter) than EKF2's defaults assume. Measured standing still from "ready" (RMS / max vs SIH's
+truth): z 0.58 / 0.95 m stock, 0.22 / 0.35 m with these; vy 0.33 -> 0.15 m/s; yaw 13.6° -> 3.4°; pre-arm passes
+at 12.8 s of PX4 time instead of 35. docs/px4.md has the table."""
+
+
+def _bin_folder(runtime: Runtime, folder: Path, params: Mapping[str, float]) -> Path:
+    """``folder/px4`` -> the runtime's binary, every ``px4-*`` alias as a symlink to it, and, with ``params``, a
+    ``px4-rc.params`` of ``param set`` lines: PX4's start-up script sources that file from its own bin folder
+    (PX4 puts it first in PATH) after the airframe's defaults and before the modules start, so the values hold
+    from boot, including those that only a reboot would apply."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "px4").symlink_to(runtime.binary)
     for alias in runtime.binary.parent.glob("px4-*"):
+        if alias.name == "px4-rc.params" and params:
+            continue
         (folder / alias.name).symlink_to("px4" if _is_alias_stub(alias) else alias.resolve())
+    if params:
+        lines = [f"param set {name} {value:g}" for name, value in params.items()]
+        (folder / "px4-rc.params").write_text("\n".join(lines) + "\n")
     return folder / "px4"
 
 
@@ -144,10 +165,13 @@ class Px4:
 
 
 @contextlib.contextmanager
-def running_px4(runtime: Runtime, folder: Path, instance: int | None = None) -> Iterator[Px4]:
-    """PX4 started in ``folder/work`` (fresh) as ``instance`` (default: the first free one); stopped on exit."""
+def running_px4(
+    runtime: Runtime, folder: Path, instance: int | None = None, params: Mapping[str, float] | None = None
+) -> Iterator[Px4]:
+    """PX4 started in ``folder/work`` (fresh) as ``instance`` (default: the first free one) with ``params`` set
+    before its modules start (default: PX4's own); stopped on exit."""
     instance = free_instance() if instance is None else instance
-    binary = _bin_folder(runtime, folder / "bin")
+    binary = _bin_folder(runtime, folder / "bin", params or {})
     workdir = folder / "work"
     workdir.mkdir(parents=True)
     console = folder / "console.txt"
