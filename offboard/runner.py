@@ -33,7 +33,7 @@ import math
 from collections import deque
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 from offboard.estimate import PositionSample, SettleCriteria, unsettled
 from offboard.failsafe import (
@@ -507,27 +507,26 @@ def _ms(t: float) -> int:
 
 
 async def connect(
-    url: str, recorder: Recorder, timeout: float = DISCOVERY_TIMEOUT_S, *, signing_key: bytes | None = None
+    url: str,
+    recorder: Recorder,
+    timeout: float = DISCOVERY_TIMEOUT_S,
+    *,
+    signing_key: bytes | None = None,
+    **link_options: Any,
 ) -> tuple[MavlinkLink, Vehicle]:
-    """Open the link (signed with ``signing_key`` if given), find the autopilot, and wrap it in a Vehicle
-    (FlightError with the cause otherwise)."""
-    link = MavlinkLink(url, on_frame=recorder.frame, signing_key=signing_key)
+    """Open the link (signed with ``signing_key`` if given; ``link_options`` go to :class:`MavlinkLink`:
+    ``autopilot_system_id``, ``system_id``, ``forward``), find the autopilot, and wrap it in a Vehicle (FlightError
+    with the cause otherwise)."""
+    link = MavlinkLink(url, on_frame=recorder.frame, signing_key=signing_key, **link_options)
     try:
         await link.start()
-    except (OSError, LinkError) as exc:
-        raise FlightError(f"cannot open {url}: {exc}") from None
+    except LinkError as exc:
+        raise FlightError(str(exc)) from None  # "cannot open URL: cause", naming the URL already
     try:
         await link.wait_autopilot(timeout)
-    except (TimeoutError, LinkError):
+    except LinkError:
         await link.close()
-        c = link.counters
-        if c.bad_signature or c.unsigned:  # only counted on a keyed link
-            why = f": {c.bad_signature + c.unsigned} frames were unsigned or signed with another key (check the key)"
-        elif c.datagrams_in:
-            why = f": {c.datagrams_in} datagrams heard, none a heartbeat from an autopilot"
-        else:
-            why = ""
-        raise FlightError(f"no autopilot heartbeat on {url} within {timeout:g} s{why}") from None
+        raise FlightError(f"no autopilot heartbeat on {url} within {timeout:g} s: {link.heard()}") from None
     return link, Vehicle(link)
 
 

@@ -17,11 +17,12 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.log.reader import open_log
-from offboard.log.schema import MAVLINK_OUT
+from offboard.log.schema import MAVLINK_OUT, EventKind, EventRecord
 
 ROOT = Path(__file__).resolve().parent.parent
 PLANS = ROOT / "flightplans"
 FLIGHT_TIMEOUT_S = 240
+GCS_SYSTEM, GCS_COMPONENT = 255, 190  # QGroundControl's ids
 
 
 @dataclass(frozen=True)
@@ -134,3 +135,39 @@ class UdpProxy(threading.Thread):
 def _send(sock: socket.socket, data: bytes, to: tuple[str, int]) -> None:
     with contextlib.suppress(ConnectionRefusedError):  # nobody listens there (any more): UDP loses it, as here
         sock.sendto(data, to)
+
+
+def wait_for_line(stream, needle: str) -> list[str]:
+    lines = []
+    for line in stream:
+        lines.append(line)
+        if needle in line:
+            return lines
+    raise AssertionError(f"the app ended without printing {needle!r}:\n{''.join(lines)}")
+
+
+def vehicle_address(gcs: socket.socket) -> tuple[str, int]:
+    """The simulator's ground-station link: where its heartbeats come from."""
+    parser = mavlink.MAVLink(None)
+    while True:
+        data, address = gcs.recvfrom(65535)
+        if any(m.get_type() == "HEARTBEAT" for m in parser.parse_buffer(data) or []):
+            return address
+
+
+def command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int) -> None:
+    link = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
+    msg = link.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
+    gcs.sendto(msg.pack(link), to)
+
+
+def after_take_over(log: Path) -> tuple[EventRecord, list[mavlink.MAVLink_message]]:
+    """The take-over event and every message the app sent after it (from the exact bytes logged)."""
+    flight = open_log(log)
+    event = next(r for r in flight.records() if isinstance(r, EventRecord) and r.kind == EventKind.HANDED_OVER)
+    parser = mavlink.MAVLink(None)
+    sent = []
+    for record in flight.records(MAVLINK_OUT):
+        if record.log_time_ns > event.log_time_ns:
+            sent.extend(m for m in parser.parse_buffer(record.data) or [] if m.get_type() != "HEARTBEAT")
+    return event, sent

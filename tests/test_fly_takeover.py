@@ -13,14 +13,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from flight_helpers import PLANS, free_port, offboard_command
-from pymavlink.dialects.v20 import common as mavlink
-
-from offboard.log.reader import open_log
-from offboard.log.schema import MAVLINK_OUT, EventKind, EventRecord
+from flight_helpers import (
+    PLANS,
+    after_take_over,
+    command_mode,
+    free_port,
+    offboard_command,
+    vehicle_address,
+    wait_for_line,
+)
 
 TIMEOUT_S = 120
-GCS_SYSTEM, GCS_COMPONENT = 255, 190  # QGroundControl's ids
 
 
 def _stop(process: subprocess.Popen) -> None:
@@ -61,42 +64,6 @@ def _start_app(tmp_path: Path, app_port: int, plan: str) -> subprocess.Popen:
     )
 
 
-def _wait_for_line(stream, needle: str) -> list[str]:
-    lines = []
-    for line in stream:
-        lines.append(line)
-        if needle in line:
-            return lines
-    raise AssertionError(f"the app ended without printing {needle!r}:\n{''.join(lines)}")
-
-
-def _vehicle_address(gcs: socket.socket) -> tuple[str, int]:
-    """The simulator's ground-station link: where its heartbeats come from."""
-    parser = mavlink.MAVLink(None)
-    while True:
-        data, address = gcs.recvfrom(65535)
-        if any(m.get_type() == "HEARTBEAT" for m in parser.parse_buffer(data) or []):
-            return address
-
-
-def _command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int) -> None:
-    link = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
-    msg = link.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
-    gcs.sendto(msg.pack(link), to)
-
-
-def _after_take_over(log: Path) -> tuple[EventRecord, list[mavlink.MAVLink_message]]:
-    """The take-over event and every message the app sent after it (from the exact bytes logged)."""
-    flight = open_log(log)
-    event = next(r for r in flight.records() if isinstance(r, EventRecord) and r.kind == EventKind.HANDED_OVER)
-    parser = mavlink.MAVLink(None)
-    sent = []
-    for record in flight.records(MAVLINK_OUT):
-        if record.log_time_ns > event.log_time_ns:
-            sent.extend(m for m in parser.parse_buffer(record.data) or [] if m.get_type() != "HEARTBEAT")
-    return event, sent
-
-
 def _finish(app: subprocess.Popen, stub: subprocess.Popen, tmp_path: Path) -> tuple[int, str, dict]:
     out, err = app.communicate(timeout=TIMEOUT_S)
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -111,9 +78,9 @@ def test_a_ground_station_taking_the_vehicle_ends_the_flight_for_good(
     stub = _start_stub(app_port, gcs.getsockname()[1])
     app = _start_app(tmp_path, app_port, "circle.toml")
     try:
-        vehicle = _vehicle_address(gcs)
-        _wait_for_line(app.stderr, "'circle' (position)")
-        _command_mode(gcs, vehicle, main, sub)
+        vehicle = vehicle_address(gcs)
+        wait_for_line(app.stderr, "'circle' (position)")
+        command_mode(gcs, vehicle, main, sub)
         code, text, summary = _finish(app, stub, tmp_path)
     finally:
         _stop(app)
@@ -122,7 +89,7 @@ def test_a_ground_station_taking_the_vehicle_ends_the_flight_for_good(
     line = f"the autopilot left OFFBOARD for {mode}: control stays with the pilot"
     assert line in text
     assert summary["completed"] is False
-    event, sent = _after_take_over(tmp_path / "flight.mcap")
+    event, sent = after_take_over(tmp_path / "flight.mcap")
     assert event.fields["mode"] == mode
     # Not one setpoint or command after the take-over: the heartbeat (a companion's presence) is all.
     assert [m.get_type() for m in sent] == []
@@ -141,7 +108,7 @@ def test_a_px4_failsafe_taking_the_vehicle_is_named_and_obeyed(tmp_path: Path, g
     assert code == 1, text
     assert "the autopilot left OFFBOARD for AUTO.LOITER: control stays with the pilot" in text
     assert "Failsafe activated" in text  # PX4's own words, from its STATUSTEXT
-    event, sent = _after_take_over(tmp_path / "flight.mcap")
+    event, sent = after_take_over(tmp_path / "flight.mcap")
     assert any("Failsafe" in t for t in event.fields["statustexts"])
     assert [m.get_type() for m in sent] == []
     assert summary["completed"] is False and summary["failsafes"] == []  # not the app's own failsafe
