@@ -496,7 +496,7 @@ class Vehicle:
             chunks.append(msg.text)
             if len(msg.text) == _STATUS_TEXT_CHUNK and len(chunks) < _TEXT_CHUNKS_MAX:
                 return
-            text = dataclasses.replace(decode_status_text(msg, rx_time), text="".join(self._text_chunks.pop(msg.id)))
+            text = decode_status_text(msg, rx_time, "".join(self._text_chunks.pop(msg.id)))
         else:
             text = decode_status_text(msg, rx_time)
         self.counters.status_texts += 1

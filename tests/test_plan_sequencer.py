@@ -194,9 +194,12 @@ EVERYTHING = """
 """
 
 
-def test_every_segment_starts_from_the_vehicle_state_at_the_switch():
-    """With a vehicle that lags its reference and drifts, every new reference starts exactly where the vehicle is,
-    at its velocity (position modes), or at its attitude (flips)."""
+def test_every_segment_continues_the_reference_and_only_the_first_and_those_after_flips_start_at_the_vehicle():
+    """With a vehicle that lags its reference and drifts, the reference stays continuous across switches: a new
+    segment after a position segment starts at the previous reference's position and velocity (the vehicle's
+    tracking error is not carried into it), after a velocity segment at the vehicle's position with the
+    reference's velocity; the first segment, and those after an attitude segment (flips), start where the vehicle
+    is, at its attitude."""
 
     def sloppy(out, state):
         ref = out.reference
@@ -209,7 +212,8 @@ def test_every_segment_starts_from_the_vehicle_state_at_the_switch():
     origin = (3.0, -2.0, 0.5)
     seq = Sequencer(plan_of(EVERYTHING), origin)
     state = RigidBodyState(t=50.0, x=origin)
-    switches = 0
+    switches = kinds = 0
+    previous = None  # (mode, reference) of the step before
     for _ in range(4000):
         out = seq.step(state)
         if any(e.kind == "started" for e in out.events):
@@ -218,14 +222,22 @@ def test_every_segment_starts_from_the_vehicle_state_at_the_switch():
             assert out.segment_time == 0.0
             if isinstance(ref, AttitudePoint):
                 assert max_diff(ref.R, state.R) < 1e-12
-            else:
+            elif previous is None or previous[0] == "attitude":
                 assert ref.x == pytest.approx(state.x, abs=1e-9)
                 assert ref.v == pytest.approx(state.v, abs=1e-9)
+            else:
+                kinds |= 1 if previous[0] == "position" else 2
+                expected_x = previous[1].x if previous[0] == "position" else state.x
+                assert ref.x == pytest.approx(expected_x, abs=1e-9)
+                assert ref.v == pytest.approx(previous[1].v, abs=1e-9)
+                assert ref.x != pytest.approx(state.x, abs=1e-3) or previous[0] == "velocity"
         if out.action is not None:
             break
+        previous = (out.mode, out.reference)
         x, v, R = sloppy(out, state)
         state = RigidBodyState(t=state.t + DT, x=x, v=v, R=R)
     assert switches == 9 and out.action == "done"
+    assert kinds & 1  # segments after a position segment were seen (the test plan has none after a velocity one)
     # The descent ends on the ground under the vehicle: the plan origin's altitude.
     assert state.x[2] == pytest.approx(origin[2], abs=0.2)
 

@@ -189,8 +189,9 @@ def decode_home_position(msg: MAVLink_message, rx_time: float) -> HomePosition:
     )
 
 
-def decode_status_text(msg: MAVLink_message, rx_time: float) -> StatusText:
-    return StatusText(msg.severity, msg.text, rx_time)
+def decode_status_text(msg: MAVLink_message, rx_time: float, text: str | None = None) -> StatusText:
+    """``text`` (default: the message's own) without the trailing whitespace PX4 ends its texts with (a tab)."""
+    return StatusText(msg.severity, (msg.text if text is None else text).rstrip(), rx_time)
 
 
 class Verdict(enum.Enum):

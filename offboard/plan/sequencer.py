@@ -148,7 +148,7 @@ class Sequencer:
 
     def _start(self, index: int, state: RigidBodyState, events: list[SegmentEvent]) -> None:
         try:
-            built = build_segment(self.plan, index, state, self.origin, self._start_accel())
+            built = build_segment(self.plan, index, self._join_state(state), self.origin, self._start_accel())
         except ValueError:
             self._finish("abort", state)
             return
@@ -156,6 +156,18 @@ class Sequencer:
         events.append(SegmentEvent("started", index, built.segment.name, state.t))
         if built.hands_over:
             self._finish("land", state)
+
+    def _join_state(self, state: RigidBodyState) -> RigidBodyState:
+        """Where the next segment starts: where the reference is, after a translational segment. Starting it from
+        the vehicle instead would carry the tracking error, and the estimate's noise and bias, into the next
+        reference: on PX4 SIH a figure-8 left at 2.1 m/s by the estimate (1.5 m/s by the reference) stopped 1 m
+        further out, beyond its geofence. A velocity segment's position is no reference, so there only its
+        velocity is taken; attitude comes from the vehicle."""
+        last, active = self._last, self._active
+        if active is None or not isinstance(last, TrajectoryPoint) or active.control == "attitude":
+            return state
+        x = state.x if active.control == "velocity" else last.x
+        return RigidBodyState(state.t, x, last.v, state.R, state.Omega)
 
     def _finish(self, action: Action, state: RigidBodyState) -> None:
         self._active, self._t0 = build_hold(self.plan, state, self._start_accel()), state.t
