@@ -143,7 +143,10 @@ def test_defaults_are_the_sih_quadrotor():
     assert v.hover_thrust == pytest.approx(0.49)
     assert v.drag == 1.0 and v.params().drag == 1.0  # SIH_KDV: what the controller feeds forward
     g = plan.controller.gains
-    assert g.k_x == (9.0, 9.0, 9.0) and g.k_v == (4.2, 4.2, 4.2)  # 3 rad/s, damping 0.7, per kg
+    assert g.k_x == (4.0, 4.0, 4.0) and g.k_v == (2.8, 2.8, 2.8)  # 2 rad/s, damping 0.7, per kg
+    i = plan.controller.integral
+    assert i is not None and i.k_i == (1.5, 1.5, 1.5) and i.c1 == 1.0
+    assert i.max_force == pytest.approx((0.3 * 9.81,) * 3) and i.bound == pytest.approx((0.3 * 9.81 / 1.5,) * 3)
     # The papers' attitude loop (k_R = 8.81, k_Omega = 2.54 on J = diag(0.0820, 0.0845, 0.1377)) per unit inertia.
     assert g.k_R[0] / 0.025 == pytest.approx(8.81 / 0.0820) and g.k_Omega[2] / 0.030 == pytest.approx(2.54 / 0.1377)
     assert plan.frame == "relative" and plan.controller.output == "attitude" and plan.limits.geofence is None

@@ -75,7 +75,11 @@ def _fly(folder: Path, *extra: str) -> tuple[Path, dict]:
     plan.write_text(PLAN)
     code = main(["fly", str(plan), "--speed", "max", "--log", str(log), "--summary", str(summary), *extra])
     assert code == 0
-    return log, json.loads(summary.read_text())
+    written = json.loads(summary.read_text())
+    # Everything but what only the live link knows, the bytes it forwarded to ground stations (none here), is what
+    # a replay of the log must reproduce.
+    assert written.pop("forwarded") == {}
+    return log, written
 
 
 @pytest.fixture(scope="module")

@@ -107,24 +107,24 @@ class VehicleSettings:
 def default_gains(mass: float, inertia: Vec3) -> Gains:
     """Gains for a vehicle of ``mass`` and ``inertia`` when the plan gives none.
 
-    Translation: ``k_x = 9 m``, ``k_v = 4.2 m``, i.e. ``e_x'' + 4.2 e_x' + 9 e_x = 0`` (natural frequency 3 rad/s,
-    damping 0.7; with the drag feed-forward a drag ``d`` only adds ``d/m`` to the damping term). That is between
+    Translation: ``k_x = 4 m``, ``k_v = 2.8 m``, i.e. ``e_x'' + 2.8 e_x' + 4 e_x = 0`` (natural frequency 2 rad/s,
+    damping 0.7; with the drag feed-forward a drag ``d`` only adds ``d/m`` to the damping term). That is above
     PX4's own horizontal position loop (``k_x`` = MPC_XY_P MPC_XY_VEL_P_ACC = 1.7 m, ``k_v`` = MPC_XY_VEL_P_ACC =
-    1.8 m) and the papers' ``k_x = 16 m, k_v = 5.6 m`` (4 rad/s, the same damping), chosen on the SIH quad flown
-    against the built-in simulator:
+    1.8 m) and below the papers' ``k_x = 16 m, k_v = 5.6 m`` (4 rad/s), chosen on real PX4 v1.15 SITL (SIH):
 
-    - Tracking. With attitude output PX4's attitude loop (MC_ROLL_P = 6.5 rad/s, no rate feed-forward) lags the
-      commanded thrust axis by about 0.15 s; the error that lag leaves falls as the gains rise. The sample circle
-      plan (RMS over its position segments): 3.7 cm at ``k_x = 4 m``, 2.2 cm here, 1.9 cm at 12.25 m, 1.7 cm
-      with the papers' gains.
-    - Latency. A slow link eats the phase margin the higher gains leave. The same circle with 50 ms of latency
-      each way, 10 ms of jitter and 20 % loss: 7.3 cm at 4 m, 5.9 cm here, 15.4 cm at 12.25 m.
-    - Thrust. Feedback must fit in the thrust the reference leaves over. In the CDC helix (15.7 N of the quad's
-      20 N nominally) the papers' gains saturate it and the vehicle loses attitude at the next thrust minimum,
-      where MC_AIRMODE = 0 shrinks roll and pitch.
+    - Inner-loop margin. PX4's attitude loop (MC_ROLL_P = 6.5 rad/s) on its rate loop and 50 ms rotors follows
+      the commanded attitude with about 0.1-0.15 s of lag, and the link adds 5-20 ms. Translational gains of
+      3 rad/s (``k_x = 9 m``, ``k_v = 4.2 m``) left so little margin that body-rate output oscillated and
+      diverged on PX4 (tilt failsafes in the circle at takeoff and mid-circle; ``k_x = 6 m`` too), while
+      ``sitl_stub``, whose inner loops respond faster than PX4's, flew them. At 2 rad/s every sample plan flies
+      on PX4 in both outputs (hover 11 cm RMS, circle with rates 11 cm, figure-8 12 cm, helix 11 cm against PX4's
+      estimate; docs/px4.md).
+    - Tracking. The error the attitude lag leaves grows as the gains fall: on the stub the circle holds 0.9 cm
+      RMS here and 0.7 cm at ``k_x = 9 m``, the figure-8 0.4 cm and 0.2 cm.
     - Noise. Estimate noise goes straight into the tilt: 0.1 m/s of velocity error tilts the thrust by
-      ``k_v 0.1 / (m g)`` = 2.5°, 1 cm of position error by 0.5° (the papers' gains: 3.3° and 0.9°). The stub's
-      estimates are exact, so its flights cannot show this; an estimate noisier than that wants lower gains.
+      ``k_v 0.1 / (m g)`` = 1.6°, 1 cm of position error by 0.2°; PX4 SIH's velocity estimate is off by up to
+      0.6 m/s at times (the pipeline removes that bias against the position's derivative, see
+      offboard.estimate).
 
     Attitude: the papers' ``k_R = 8.81``, ``k_Omega = 2.54`` scaled per axis by ``J / J_paper``, which keeps their
     closed loop ``J e_Omega' = -k_R e_R - k_Omega e_Omega`` (arXiv eq. 11) unchanged. They shape the moment ``M``,
@@ -132,7 +132,7 @@ def default_gains(mass: float, inertia: Vec3) -> Gains:
     """
     k_R = tuple(_PAPER_K_R * j / jp for j, jp in zip(inertia, _PAPER_INERTIA, strict=True))
     k_Omega = tuple(_PAPER_K_OMEGA * j / jp for j, jp in zip(inertia, _PAPER_INERTIA, strict=True))
-    k_x, k_v = 9.0 * mass, 4.2 * mass
+    k_x, k_v = 4.0 * mass, 2.8 * mass
     return Gains((k_x, k_x, k_x), (k_v, k_v, k_v), k_R, k_Omega)  # type: ignore[arg-type]
 
 
@@ -153,16 +153,16 @@ class IntegralSettings:
 
 
 def default_integral(mass: float, g: float = 9.81) -> IntegralSettings:
-    """``k_i = 3 m``, ``c1 = 1.5 /s``, at most ``0.3 m g`` per axis.
+    """``k_i = 1.5 m``, ``c1 = 1 /s``, at most ``0.3 m g`` per axis.
 
-    With the default ``k_x = 9 m``, ``k_v = 4.2 m`` the error dynamics per unit mass become
-    ``s³ + 4.2 s² + (9 + k_i/m) s + c1 k_i/m``: poles at -1.88 ± 2.61j (the PD pair, barely moved) and -0.43, so a
-    constant disturbance (a hover thrust off by 20 %, wind on the drag) is worked off with a 2.3 s time constant.
-    0.3 m g covers a hover-thrust error of 30 % on its own; beyond that the flight is better ended by a failsafe
-    than held by an integrator."""
+    With the default ``k_x = 4 m``, ``k_v = 2.8 m`` the error dynamics per unit mass become
+    ``s³ + 2.8 s² + (4 + k_i/m) s + c1 k_i/m``: poles at -1.24 ± 1.78j (the PD pair, a little stiffer) and -0.32,
+    so a constant disturbance (a hover thrust off by 20 %, wind on the drag, a biased estimate) is worked off with a
+    3 s time constant. 0.3 m g covers a hover-thrust error of 30 % on its own; beyond that the flight is better
+    ended by a failsafe than held by an integrator."""
     force = 0.3 * mass * g
-    k = 3.0 * mass
-    return IntegralSettings((k, k, k), 1.5, (force, force, force))
+    k = 1.5 * mass
+    return IntegralSettings((k, k, k), 1.0, (force, force, force))
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,10 +8,14 @@ fails when the tier was skipped (``.ci/run``).
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+# The flight tests' shared helpers live one folder up.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from px4_sitl import (
     ENV_VAR,
     SKIP_REASON,

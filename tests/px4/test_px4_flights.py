@@ -23,8 +23,6 @@ from px4_sitl import Px4
 
 ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "flightplans"
-# Pre-arm checks take PX4 35-38 s of its own clock, which runs slower than the wall on a loaded machine.
-ARMABLE_TIMEOUT_S = 150
 FLIGHT_TIMEOUT_S = 420
 
 
@@ -40,7 +38,7 @@ class PxFlight:
 def fly_px4(px4: Px4, tmp_path: Path, plan: str, *extra: str) -> PxFlight:
     log, summary = tmp_path / "flight.mcap", tmp_path / "summary.json"
     command = [sys.executable, "-m", "offboard", "fly", str(PLANS / plan), "--connect", px4.url]
-    command += ["--armable-timeout", str(ARMABLE_TIMEOUT_S), "--log", str(log), "--summary", str(summary), *extra]
+    command += ["--log", str(log), "--summary", str(summary), *extra]
     out = subprocess.run(
         command,
         capture_output=True,
@@ -116,6 +114,24 @@ def test_plan_flies_on_px4_within_its_gates(plan: str, px4: Px4, tmp_path: Path,
     assert s["max_position_error_m"] <= gate.max
     if gate.truth_rms is not None:
         assert truth["rms_position_error_truth_m"] <= gate.truth_rms
+
+
+@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
+def test_hover_on_stock_px4_as_a_new_user_flies_it(stock_px4: Px4, tmp_path: Path, report) -> None:
+    """PX4 with its own parameters, the app started right after it with no option but the link: it waits out
+    PX4's 35-38 s warm-up and the estimate's settling by itself. Gated on PX4's estimate as the other flights;
+    against the truth stock SIH's height estimate (GPS height, 0.5 m of noise) is what limits it, reported."""
+    flight = fly_px4(stock_px4, tmp_path, "hover.toml")
+    check_flight(flight, stock_px4)
+    s = flight.summary
+    truth = truth_summary(stock_px4, flight, tmp_path)
+    report("vs estimate RMS / max", f"{_cm(s['rms_position_error_m'])} / {_cm(s['max_position_error_m'])}")
+    report(
+        "vs truth RMS / max",
+        f"{_cm(truth.get('rms_position_error_truth_m'))} / {_cm(truth.get('max_position_error_truth_m'))}",
+    )
+    assert s["rms_position_error_m"] <= FLIGHTS["hover.toml"][1].rms
+    assert s["max_position_error_m"] <= FLIGHTS["hover.toml"][1].max
 
 
 @pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
