@@ -71,6 +71,7 @@ PRESTREAM_S = 1.0  # vehicle seconds of setpoints before OFFBOARD (PX4 docs: "fo
 STALE_AFTER_S = 0.5  # link-clock seconds without a sample while flying
 LAND_TIMEOUT_S = 120.0
 FLUSH_EVERY_S = 1.0  # vehicle seconds: bounds the recorder's queue in lockstep runs
+_WARNING = 4  # MAV_SEVERITY_WARNING: this or worse is worth a line while waiting
 _TAKE_OVER_TEXTS_S = 3.0  # link-clock seconds of STATUSTEXT before a take-over that may say who or why
 _POSITIONS_KEPT = 2048  # samples: more than a settle window holds at 250 Hz
 
@@ -330,6 +331,8 @@ class Flight:
         try:
             async for text in texts:
                 self.recorder.event(EventKind.STATUSTEXT, text.text, severity=text.severity)
+                if self.phase == "idle" and text.severity <= _WARNING:
+                    self.progress(f"autopilot: {text.text}")  # its reasons while the flight waits to start
         finally:
             unsubscribe()
             texts.close()
