@@ -18,6 +18,7 @@ from typing import Any
 
 from offboard.builtin_sim import BuiltinSimulator, SimulatorError
 from offboard.cli import UserError
+from offboard.link.forward import ForwardCounters
 from offboard.link.signing import SigningKeyError, parse_key_hex, read_key_file
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.link.url import AnyUrl, SerialUrl, parse_link_url
@@ -62,6 +63,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="with --connect: fly the autopilot with MAVLink system id N (1-255) among several on the link, "
         "and speak as system N; the others are ignored (default: the first autopilot heard)",
     )
+    p.add_argument(
+        "--instance",
+        metavar="N",
+        help="built-in simulator only: start it as PX4 SITL instance N (0-254), i.e. MAV_SYS_ID N+1, and fly "
+        "system N+1; its ports stay free loopback ones, never PX4's 14540+N",
+    )
     p.add_argument("--output", choices=("attitude", "rates"), help="setpoints to send (default: the plan's)")
     p.add_argument(
         "--speed",
@@ -97,15 +104,21 @@ def run(args: argparse.Namespace) -> int:
         _check_url(args.connect, "")
         if args.speed != "1" or args.vehicle is not None:
             raise UserError("--speed and --vehicle set up the built-in simulator: drop them with --connect")
+        if args.instance is not None:
+            raise UserError("--instance sets up the built-in simulator: drop it with --connect (or use --sysid)")
     elif args.speed not in ("1", "max"):
         raise UserError(f"--speed must be 1 or max, got {args.speed!r}")
+    instance = _instance(args.instance)
+    if instance is not None and args.sysid is not None:
+        raise UserError(f"--instance {instance} flies system {instance + 1} already: drop --sysid")
     if args.sysid is not None and args.connect is None:
         raise UserError("--sysid picks one vehicle among several on the --connect link: give --connect as well")
     forward = [_check_url(url, "--forward ") for url in args.forward]
     for i, url in enumerate(forward):
         if url in forward[:i]:
             raise UserError(f"--forward {url} is given twice")
-    link_options = _link_options(_sysid(args.sysid), forward)
+    link_options = _link_options(_sysid(args.sysid) if instance is None else instance + 1, forward)
+    simulator = {"speed": args.speed, "seed": args.seed, "vehicle": args.vehicle, "instance": instance}
     if args.vehicle is not None:
         _check_vehicle(args.vehicle)
     if not args.armable_timeout > 0:
@@ -119,9 +132,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UserError(f"{log_path}: cannot create its folder: {exc.strerror or exc}") from None
     options = FlightOptions(output=args.output, armable_timeout_s=args.armable_timeout)
-    forwarded: dict[str, dict[str, int]] = {}
+    forwarded: dict[str, ForwardCounters] = {}
     try:
-        result = asyncio.run(_fly(plan, args, log_path, options, signing_key, link_options, forwarded))
+        result = asyncio.run(_fly(plan, args, log_path, options, signing_key, link_options, simulator, forwarded))
     except LogError as exc:
         raise UserError(str(exc)) from None
     except (FlightError, SimulatorError) as exc:
@@ -130,9 +143,9 @@ def run(args: argparse.Namespace) -> int:
         if not log_path.exists():
             return 1
     summary = _summary(log_path)
-    summary["forwarded"] = forwarded
+    summary["forwarded"] = {url: counters.as_dict() for url, counters in forwarded.items()}
     print(summary_table(summary))
-    for url, counts in forwarded.items():
+    for url, counts in summary["forwarded"].items():
         print(
             f"forwarded {url}: {counts['to_gcs_frames']} frames ({counts['to_gcs_bytes']} bytes) to it, "
             f"{counts['from_gcs_frames']} frames ({counts['from_gcs_bytes']} bytes) from it"
@@ -163,6 +176,15 @@ def _sysid(text: str | None) -> int | None:
         return None
     if not (text.isascii() and text.isdigit() and 1 <= int(text) <= 255):
         raise UserError(f"--sysid {text!r}: expected a MAVLink system id, 1-255")
+    return int(text)
+
+
+def _instance(text: str | None) -> int | None:
+    """``--instance``: a PX4 SITL instance number, whose MAV_SYS_ID (N + 1) must be a system id (1-255)."""
+    if text is None:
+        return None
+    if not (text.isascii() and text.isdigit() and int(text) <= 254):
+        raise UserError(f"--instance {text!r}: expected a PX4 SITL instance number, 0-254")
     return int(text)
 
 
@@ -218,9 +240,12 @@ async def _fly(
     options: FlightOptions,
     signing_key: bytes | None,
     link_options: dict[str, Any],
-    forwarded: dict[str, dict[str, int]],
+    simulator: dict[str, Any],
+    forwarded: dict[str, ForwardCounters],
 ) -> FlightResult:
-    """Fly ``plan``; ``forwarded`` is filled with each forward endpoint's counters when the link closes."""
+    """Fly ``plan`` (on the built-in simulator started with ``simulator``'s options unless ``--connect`` is given);
+    ``forwarded`` gets each forward endpoint's live counters, final once the link is closed (what the vehicle
+    sends while the simulator stops is still relayed, and counted)."""
     settings = {
         "vehicle": dataclasses.asdict(plan.vehicle),
         "controller": dataclasses.asdict(plan.controller),
@@ -232,8 +257,8 @@ async def _fly(
                 link, vehicle = await connect(args.connect, recorder, signing_key=signing_key, **link_options)
                 stack.push_async_callback(link.close)
             else:
-                link, vehicle = await _builtin(args, recorder, stack, signing_key, link_options)
-            stack.callback(lambda: forwarded.update({str(f.url): f.counters.as_dict() for f in link.forwards}))
+                link, vehicle = await _builtin(recorder, stack, signing_key, link_options, simulator)
+            forwarded.update({str(f.url): f.counters for f in link.forwards})
             live = _LiveLine() if sys.stderr.isatty() else None
             flight = Flight(plan, vehicle, recorder, options, progress=live.event if live else _progress, status=live)
             loop = asyncio.get_running_loop()
@@ -248,19 +273,18 @@ async def _fly(
 
 
 async def _builtin(
-    args: argparse.Namespace,
     recorder: Recorder,
     stack: contextlib.AsyncExitStack,
     signing_key: bytes | None,
     link_options: dict[str, Any],
+    simulator: dict[str, Any],
 ) -> tuple[MavlinkLink, Vehicle]:
-    """Listen on a free loopback port first, then start the simulator sending there, as PX4 sends to 14540."""
+    """Listen on a free loopback port first, then start the simulator sending there, as PX4 sends to 14540.
+    ``simulator`` holds :class:`BuiltinSimulator`'s options (speed, seed, vehicle, instance)."""
     link = MavlinkLink("udpin://127.0.0.1:0", on_frame=recorder.frame, signing_key=signing_key, **link_options)
     await link.start()
     stack.push_async_callback(link.close)
-    sim = BuiltinSimulator(
-        link.local_address[1], speed=args.speed, seed=args.seed, vehicle=args.vehicle, signing_key=signing_key
-    )
+    sim = BuiltinSimulator(link.local_address[1], signing_key=signing_key, **simulator)
     await sim.start()
     stack.push_async_callback(sim.stop)
     try:
