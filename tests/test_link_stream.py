@@ -4,6 +4,8 @@ The reassembly is tested on its own first (frames cut anywhere, garbage and fals
 link against the fake autopilot on the master end of a pty and over TCP connections, with the same rules as UDP:
 discovery, heartbeats, counters, link loss and recording; then what only streams have: frames cut between reads,
 reconnection, a new tcpin client replacing the old, a backed-up line dropping whole frames, a device that goes away.
+End to end, ``offboard fly`` hovers sitl_stub over a pty and over TCP, and relays a ground station (``--forward``)
+from the built-in simulator and over the pty with ``--connect`` and ``--sysid``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import tty
 
 import pytest
 from fake_autopilot import FrameWaiter, ManualClock
-from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, fly, udp_socket
+from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, Flown, fly, sent_messages, udp_socket
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
@@ -499,22 +501,46 @@ def test_offboard_fly_hovers_over_a_serial_line_and_over_tcp(tmp_path, stub_brid
     assert main(["replay", str(flown.log)]) == 0
 
 
-@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 30)
-def test_a_ground_station_forwarded_during_a_flight_sees_every_frame_and_the_summary_counts_them(tmp_path):
+def _relayed(flown: Flown, gcs: GroundStation) -> dict[str, int]:
+    """Check that the ground station got every frame the vehicle sent, unchanged and in order, as the summary counts
+    them, but the first ``to_gcs_dropped`` (which came before the endpoint was open), and that its heartbeat went the
+    other way; the endpoint's counters."""
+    assert flown.returncode == 0, flown.stderr[-3000:]
+    assert flown.summary is not None and flown.summary["completed"] is True
+    forwarded = flown.summary["forwarded"][gcs.url]
+    frames = [frame for data in _received(flown.log) for frame in split_frames(data)[0]]
+    relayed = [frame for data in gcs.datagrams for frame in split_frames(data)[0]]
+    assert relayed == frames[forwarded["to_gcs_dropped"] :]
+    assert forwarded["to_gcs_frames"] == len(relayed)
+    assert forwarded["to_gcs_bytes"] == sum(map(len, gcs.datagrams))
+    assert (forwarded["from_gcs_frames"], forwarded["from_gcs_bytes"]) == (1, len(gcs.hello))
+    assert f"forwarded {gcs.url}: {forwarded['to_gcs_frames']} frames" in flown.stdout
+    return forwarded
+
+
+def _fly_forwarded(tmp_path, *extra: str) -> tuple[Flown, GroundStation]:
     gcs = GroundStation()
     gcs.start()
     try:
-        flown = fly(tmp_path, PLANS / "hover.toml", "--speed", "max", "--forward", gcs.url)
+        return fly(tmp_path, PLANS / "hover.toml", "--forward", gcs.url, *extra), gcs
     finally:
         gcs.close()
-    assert flown.returncode == 0, flown.stderr[-3000:]
-    assert flown.summary is not None and flown.summary["completed"] is True
-    received = _received(flown.log)
-    # Every frame the vehicle sent reached the ground station unchanged and in order, as the summary counts it; the
-    # ground station's heartbeat went the other way.
-    forwarded = flown.summary["forwarded"][gcs.url]
-    assert b"".join(gcs.datagrams) == b"".join(received)
-    assert forwarded["to_gcs_bytes"] == sum(map(len, received))
-    assert forwarded["to_gcs_frames"] == sum(len(split_frames(data)[0]) for data in received)
-    assert (forwarded["from_gcs_frames"], forwarded["from_gcs_bytes"]) == (1, len(gcs.hello))
-    assert f"forwarded {gcs.url}: {forwarded['to_gcs_frames']} frames" in flown.stdout
+
+
+@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 30)
+def test_a_ground_station_forwarded_during_a_flight_sees_every_frame_and_the_summary_counts_them(tmp_path):
+    forwarded = _relayed(*_fly_forwarded(tmp_path, "--speed", "max"))
+    # The built-in simulator starts after the link is open: nothing comes before the endpoint can take it.
+    assert forwarded["to_gcs_dropped"] == 0
+
+
+@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 30)
+@pytest.mark.parametrize("stub_bridge", ["pty"], indirect=True)
+def test_forwarding_and_a_system_id_given_with_connect_reach_the_link(tmp_path, stub_bridge):
+    # runner.connect passes --forward and --sysid to the link it opens, as the built-in simulator's link has them.
+    flown, gcs = _fly_forwarded(tmp_path, "--connect", stub_bridge.url, "--sysid", "1")
+    # What the pty held before the app opened it is read at once, while the endpoint is still opening (the link
+    # opens its own port first): those first frames are counted as dropped, and every one after them is relayed.
+    _relayed(flown, gcs)
+    sent = sent_messages(flown.log)
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in sent} == {(1, 191)}

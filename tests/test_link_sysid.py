@@ -1,7 +1,8 @@
 """Several vehicles on one link: ``autopilot_system_id`` picks one, and the others' traffic is counted and ignored.
 
 Two fake autopilots on their own loopback sockets (systems 1 and 2) speak to one udpin link, as several vehicles do
-on one radio or one simulator host; the link is asked for system 2.
+on one radio or one simulator host; the link is asked for system 2. Then ``runner.connect``, which ``offboard fly
+--connect URL --sysid N`` calls: the system id reaches the link it opens, and an absent one is named in one line.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from fake_autopilot import FakeAutopilot, FrameWaiter, ManualClock
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.transport import LinkError, MavlinkLink
+from offboard.log.recorder import Recorder
+from offboard.runner import FlightError, connect
 from offboard.vehicle import Vehicle
 
 pytestmark = pytest.mark.timeout(20)
@@ -108,6 +111,37 @@ async def test_the_vehicle_of_the_chosen_system_takes_its_telemetry_and_acks_onl
         two.ack(command, mavlink.MAV_RESULT_ACCEPTED)
         assert (await asyncio.wait_for(task, 2)).result == mavlink.MAV_RESULT_ACCEPTED
         vehicle.close()
+
+
+async def _connect_to(fake: FakeAutopilot, recorder: Recorder, timeout: float) -> tuple[MavlinkLink, Vehicle]:
+    """``runner.connect`` over udpout to ``fake``, asking for system 2 and speaking as it; ``fake`` answers the
+    link's first heartbeat with its own."""
+    task = asyncio.create_task(
+        connect(f"udpout://127.0.0.1:{fake.address[1]}", recorder, timeout, autopilot_system_id=2, system_id=2)
+    )
+    hb = await fake.expect("HEARTBEAT")
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (2, 191)
+    fake.heartbeat()
+    return await task
+
+
+async def test_connect_flies_the_system_asked_for(fleet, tmp_path):
+    _, two = fleet
+    with Recorder(tmp_path / "flight.mcap") as recorder:
+        link, vehicle = await _connect_to(two, recorder, 2.0)
+        try:
+            assert link.autopilot is not None and link.autopilot.system_id == 2 and vehicle.link is link
+        finally:
+            vehicle.close()
+            await link.close()
+
+
+async def test_connect_to_a_system_that_is_not_there_is_one_line_naming_who_is(fleet, tmp_path):
+    one, _ = fleet
+    with Recorder(tmp_path / "flight.mcap") as recorder, pytest.raises(FlightError) as info:
+        await _connect_to(one, recorder, 1.0)
+    url = f"udpout://127.0.0.1:{one.address[1]}"
+    assert str(info.value) == f"no autopilot heartbeat on {url} within 1 s: heard autopilot system ids 1, not 2"
 
 
 @pytest.mark.parametrize("sysid", [0, 256, -1])
