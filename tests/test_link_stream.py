@@ -539,8 +539,8 @@ def test_a_ground_station_forwarded_during_a_flight_sees_every_frame_and_the_sum
 def test_forwarding_and_a_system_id_given_with_connect_reach_the_link(tmp_path, stub_bridge):
     # runner.connect passes --forward and --sysid to the link it opens, as the built-in simulator's link has them.
     flown, gcs = _fly_forwarded(tmp_path, "--connect", stub_bridge.url, "--sysid", "1")
-    # What the pty held before the app opened it is read at once, while the endpoint is still opening (the link
-    # opens its own port first): those first frames are counted as dropped, and every one after them is relayed.
-    _relayed(flown, gcs)
+    # What the pty held before the app opened it is read at once; the link opens its forward endpoints before its
+    # own port, so even those first frames reach the ground station.
+    assert _relayed(flown, gcs)["to_gcs_dropped"] == 0
     sent = sent_messages(flown.log)
     assert {(m.get_srcSystem(), m.get_srcComponent()) for m in sent} == {(1, 191)}

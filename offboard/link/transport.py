@@ -201,11 +201,12 @@ class MavlinkLink:
     # -- lifecycle -------------------------------------------------------------------------------------------
 
     async def start(self) -> Self:
-        """Open the port (udpin, tcpin: listen on the URL's address; udpout: an ephemeral port; tcpout: start
-        connecting; serial: open the device), then each forward endpoint, and start heartbeats."""
+        """Open each forward endpoint, then the port (udpin, tcpin: listen on the URL's address; udpout: an
+        ephemeral port; tcpout: start connecting; serial: open the device), and start heartbeats. The endpoints
+        come first so that what the autopilot has already queued (a serial line's buffer) reaches them too."""
         opened = []
         try:
-            for port in (self._port, *self.forwards):
+            for port in (*self.forwards, self._port):
                 await port.open()
                 opened.append(port)
         except LinkError:
