@@ -33,7 +33,6 @@ SIH_ENV = {
     "PX4_SIMULATOR": "sihsim",
     "PX4_SIM_MODEL": "sihsim_quadx",
     "HEADLESS": "1",
-    "PX4_SIM_SPEED_FACTOR": "1",
 }
 MAX_INSTANCE = 9  # PX4 gives instances above 10 one shared offboard port (14549)
 _PR_SET_PDEATHSIG = 1
@@ -166,10 +165,15 @@ class Px4:
 
 @contextlib.contextmanager
 def running_px4(
-    runtime: Runtime, folder: Path, instance: int | None = None, params: Mapping[str, float] | None = None
+    runtime: Runtime,
+    folder: Path,
+    instance: int | None = None,
+    params: Mapping[str, float] | None = None,
+    speed: float = 1.0,
 ) -> Iterator[Px4]:
     """PX4 started in ``folder/work`` (fresh) as ``instance`` (default: the first free one) with ``params`` set
-    before its modules start (default: PX4's own); stopped on exit."""
+    before its modules start (default: PX4's own), its lockstep clock at ``speed`` times real time; stopped on
+    exit."""
     instance = free_instance() if instance is None else instance
     binary = _bin_folder(runtime, folder / "bin", params or {})
     workdir = folder / "work"
@@ -181,7 +185,7 @@ def running_px4(
             stdin=subprocess.DEVNULL,
             stdout=out,
             stderr=subprocess.STDOUT,
-            env={**os.environ, **SIH_ENV},
+            env={**os.environ, **SIH_ENV, "PX4_SIM_SPEED_FACTOR": f"{speed:g}"},
             preexec_fn=_die_with_parent,  # a killed test run must not leave PX4 running
         )
     px4 = Px4(process, instance, workdir, console)
