@@ -101,7 +101,12 @@ FLIGHTS: dict[str, tuple[str, Gate]] = {
 @pytest.mark.parametrize("plan", list(FLIGHTS))
 def test_plan_flies_on_px4_within_its_gates(plan: str, px4: Px4, tmp_path: Path, report) -> None:
     output, gate = FLIGHTS[plan]
-    flight = fly_px4(px4, tmp_path, plan, "--output", output)
+    fly_and_gate(px4, tmp_path, report, plan, gate, "--output", output)
+
+
+def fly_and_gate(px4: Px4, tmp_path: Path, report, plan: str, gate: Gate, *extra: str) -> None:
+    """Fly ``plan`` to completion, merge PX4's ULog, report both figures and hold them to ``gate``."""
+    flight = fly_px4(px4, tmp_path, plan, *extra)
     check_flight(flight, px4)
     s = flight.summary
     truth = truth_summary(px4, flight, tmp_path)
@@ -121,17 +126,8 @@ def test_hover_on_stock_px4_as_a_new_user_flies_it(stock_px4: Px4, tmp_path: Pat
     """PX4 with its own parameters, the app started right after it with no option but the link: it waits out
     PX4's 35-38 s warm-up and the estimate's settling by itself. Gated on PX4's estimate as the other flights;
     against the truth stock SIH's height estimate (GPS height, 0.5 m of noise) is what limits it, reported."""
-    flight = fly_px4(stock_px4, tmp_path, "hover.toml")
-    check_flight(flight, stock_px4)
-    s = flight.summary
-    truth = truth_summary(stock_px4, flight, tmp_path)
-    report("vs estimate RMS / max", f"{_cm(s['rms_position_error_m'])} / {_cm(s['max_position_error_m'])}")
-    report(
-        "vs truth RMS / max",
-        f"{_cm(truth.get('rms_position_error_truth_m'))} / {_cm(truth.get('max_position_error_truth_m'))}",
-    )
-    assert s["rms_position_error_m"] <= FLIGHTS["hover.toml"][1].rms
-    assert s["max_position_error_m"] <= FLIGHTS["hover.toml"][1].max
+    hover = FLIGHTS["hover.toml"][1]
+    fly_and_gate(stock_px4, tmp_path, report, "hover.toml", Gate(hover.rms, hover.max))
 
 
 @pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
