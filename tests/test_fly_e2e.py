@@ -6,9 +6,14 @@ from __future__ import annotations
 import pytest
 from flight_helpers import PLANS, fly
 
-# RMS over all position-mode segments (takeoff and landing included) and max per tracking segment (RPG's gate).
-RMS_LIMIT_M = {"hover": 0.02, "circle": 0.02, "figure8": 0.02, "helix": 0.05, "waypoints": 0.05, "flips": 0.05}
-SEGMENT_MAX_M = 0.15
+# RMS over all position-mode segments (takeoff and landing included) and the largest error of any segment, each
+# about twice what was measured with the default gains (RMS / worst segment, cm, attitude | rates): hover 0.18 / 0.61
+# | 0.18 / 0.61, circle 0.90 / 3.86 | 0.97 / 4.30, figure-8 0.47 / 1.84 | 0.45 / 1.84, helix 1.61 / 3.89 | 1.63 / 3.90,
+# waypoints 0.35 / 1.84 | 0.35 / 1.84, flips 1.04 / 2.91 | 4.24 / 15.6 (the catch after a flip in rates), survey
+# 0.08 / 0.55.
+RMS_LIMIT_M = {"hover": 0.004, "circle": 0.02, "figure8": 0.01, "helix": 0.035, "waypoints": 0.008, "flips": 0.09}
+SEGMENT_MAX_M = {"hover": 0.013, "circle": 0.09, "figure8": 0.04, "helix": 0.08, "waypoints": 0.04, "flips": 0.32}
+SURVEY_RMS_M, SURVEY_SEGMENT_MAX_M = 0.002, 0.012
 
 
 @pytest.mark.parametrize("output", ["attitude", "rates"])
@@ -22,7 +27,7 @@ def test_sample_plan_flies_within_its_error_budget(tmp_path, plan, output):
     assert s["rms_position_error_m"] < RMS_LIMIT_M[plan], s["segments"]
     for seg in s["segments"]:
         if seg["max_position_error_m"] is not None:
-            assert seg["max_position_error_m"] < SEGMENT_MAX_M, seg
+            assert seg["max_position_error_m"] < SEGMENT_MAX_M[plan], seg
     assert s["setpoint_rate_hz"] > 200  # one setpoint per 250 Hz telemetry sample, none re-sent
     assert flown.log.exists()
 
@@ -31,6 +36,7 @@ def test_qgc_mission_flies_to_completion(tmp_path):
     flown = fly(tmp_path, PLANS / "survey.plan", "--speed", "max")
     assert flown.returncode == 0, flown.stderr[-2000:]
     assert flown.summary is not None and flown.summary["completed"] is True
+    assert flown.summary["rms_position_error_m"] < SURVEY_RMS_M
     for seg in flown.summary["segments"]:
         if seg["max_position_error_m"] is not None:
-            assert seg["max_position_error_m"] < SEGMENT_MAX_M, seg
+            assert seg["max_position_error_m"] < SURVEY_SEGMENT_MAX_M, seg

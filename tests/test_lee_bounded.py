@@ -139,13 +139,21 @@ def test_the_tilt_limit_holds_the_command_keeps_the_vertical_demand_and_omega_c_
     assert max(tilts) <= limit + 1e-12
     at_limit = sum(1 for a in tilts if a > limit - 1e-9)
     assert at_limit > 200  # the limit really held for a while
-    assert _check_chain(outs, dt, where=lambda o: _tilt(o.R_c) > limit - 1e-9) > 5
-    # Altitude first: the limited thrust vector has the same vertical part as the unlimited one.
+    # Where the limit holds and the vertical demand is above its floor (0.1 m g, which starts to hold later: the
+    # vehicle overshoots upwards); the chain is exact in either regime but not across the switch between them.
+    kx, kv = LEE2010_GAINS.k_x[2], LEE2010_GAINS.k_v[2]
+
+    def held(o: ControlOutput) -> bool:
+        return _tilt(o.R_c) > limit - 1e-9 and kx * o.e_x[2] + kv * o.e_v[2] + M * G > 0.11 * M * G
+
+    assert _check_chain(outs, dt, where=held) > 5
+    # Altitude first: the limited thrust vector has the same vertical part as the unlimited one (the vehicle is
+    # level, so f, the thrust vector along its axis, is that vertical part).
     state = RigidBodyState(0.0, (3.0, 0.0, -3.0), (0.0, 0.0, 0.0))
     free = position_control(state, _ref(0.0), LEE2010_VEHICLE, LEE2010_GAINS)
     held = position_control(state, _ref(0.0), LEE2010_VEHICLE, LEE2010_GAINS, None, limit)
     assert _tilt(free.R_c) > limit
-    assert held.f * held.R_c[2][2] == pytest.approx(free.f * free.R_c[2][2], rel=1e-12)
+    assert held.f == pytest.approx(free.f, rel=1e-12)
     assert _tilt(held.R_c) == pytest.approx(limit, abs=1e-12)
 
 

@@ -209,10 +209,11 @@ def _translational(
         u0 += ki0 * ei0
         u1 += ki1 * ei1
         u2 += ki2 * ei2
-    limit = max_tilt is not None and _tilt_exceeds(u0, u1, u2, max_tilt)
+    min_vertical = _MIN_VERTICAL * m * g
+    limit = max_tilt is not None and _tilt_exceeds(u0, u1, u2, max_tilt, min_vertical)
     if limit:
         raw = (u0, u1, u2)
-        u0, u1, u2 = _limit_tilt(raw, ZERO3, ZERO3, max_tilt)[0]  # type: ignore[arg-type]
+        u0, u1, u2 = _limit_tilt(raw, ZERO3, ZERO3, max_tilt, min_vertical)[0]  # type: ignore[arg-type]
     f = u0 * r02 + u1 * r12 + u2 * r22
     d30 = w1 * r00 - w0 * r01
     d31 = w1 * r10 - w0 * r11
@@ -239,7 +240,7 @@ def _translational(
             du2 += ki2 * (ev2 + c1 * ex2)
     if limit:
         raw_d = (du0, du1, du2)
-        du0, du1, du2 = _limit_tilt(raw, raw_d, ZERO3, max_tilt)[1]  # type: ignore[arg-type]
+        du0, du1, du2 = _limit_tilt(raw, raw_d, ZERO3, max_tilt, min_vertical)[1]  # type: ignore[arg-type]
     dfm = (du0 * r02 + du1 * r12 + du2 * r22 + u0 * d30 + u1 * d31 + u2 * d32) / m
     ej0 = -dfm * r02 - fm * d30 - dm * acc0 - j0
     ej1 = -dfm * r12 - fm * d31 - dm * acc1 - j1
@@ -256,7 +257,7 @@ def _translational(
             ddu2 += ki2 * (ea2 + c1 * ev2)
 
     if limit:
-        ddu0, ddu1, ddu2 = _limit_tilt(raw, raw_d, (ddu0, ddu1, ddu2), max_tilt)[2]  # type: ignore[arg-type]
+        ddu0, ddu1, ddu2 = _limit_tilt(raw, raw_d, (ddu0, ddu1, ddu2), max_tilt, min_vertical)[2]  # type: ignore[arg-type]
     nn = u0 * u0 + u1 * u1 + u2 * u2
     lim = _FORCE_EPS * m * g
     if nn > lim * lim:
@@ -343,26 +344,26 @@ def _unit(
     )
 
 
-_MIN_VERTICAL = 0.1  # of |u|: the least vertical share of the thrust vector a tilt limit keeps (84° at most)
+_MIN_VERTICAL = 0.1  # of the weight: the least vertical thrust a tilt limit keeps (PX4: MPC_THR_MIN = 0.12 of max)
 
 
-def _tilt_exceeds(u0: float, u1: float, u2: float, max_tilt: float) -> bool:
-    """Whether the thrust vector ``u`` (NED, ``u2 > 0`` pushing up) is tilted beyond ``max_tilt`` from vertical."""
-    return u2 <= 0.0 or math.hypot(u0, u1) > u2 * math.tan(max_tilt)
+def _tilt_exceeds(u0: float, u1: float, u2: float, max_tilt: float, min_vertical: float) -> bool:
+    """Whether the thrust vector ``u`` (NED, ``u2 > 0`` pushing up) is tilted beyond ``max_tilt`` from vertical, or
+    pushes up by less than ``min_vertical``."""
+    return u2 < min_vertical or math.hypot(u0, u1) > u2 * math.tan(max_tilt)
 
 
-def _limit_tilt(u: Vec3, du: Vec3, ddu: Vec3, max_tilt: float) -> tuple[Vec3, Vec3, Vec3]:
+def _limit_tilt(u: Vec3, du: Vec3, ddu: Vec3, max_tilt: float, min_vertical: float) -> tuple[Vec3, Vec3, Vec3]:
     """The thrust vector held to ``max_tilt`` with altitude first, as PX4's position controller limits its thrust
     (``ControlMath::limitTilt`` keeps the vertical demand and gives the horizontal what the tilt leaves):
     ``u_xy -> tan(max_tilt) u_z n``, ``n = u_xy / |u_xy|``, with the derivatives of that expression
     (``tan(max_tilt) (u_z' n + u_z n')`` and ``tan(max_tilt) (u_z'' n + 2 u_z' n' + u_z n'')``) so the analytic
-    Omega_c chain stays exact where the limit holds. A vertical demand at or below zero (asking to fall faster
-    than g) is raised to ``_MIN_VERTICAL`` of the vector's size, held constant for this step."""
+    Omega_c chain stays exact where the limit holds. A vertical demand below ``min_vertical`` (N; asking to fall
+    nearly as fast as g, or faster) is raised to it, a constant, so its derivatives are zero."""
     h = math.hypot(u[0], u[1])
     z, dz, ddz = u[2], du[2], ddu[2]
-    floor = _MIN_VERTICAL * math.sqrt(h * h + z * z)
-    if z < floor:
-        z, dz, ddz = floor, 0.0, 0.0
+    if z < min_vertical:
+        z, dz, ddz = min_vertical, 0.0, 0.0
     if not h > 0.0:
         return (0.0, 0.0, z), (0.0, 0.0, dz), (0.0, 0.0, ddz)
     n0, n1, _, dn0, dn1, _, ddn0, ddn1, _ = _unit(u[0], u[1], 0.0, du[0], du[1], 0.0, ddu[0], ddu[1], 0.0, h * h)
