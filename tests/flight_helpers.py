@@ -155,9 +155,10 @@ def vehicle_address(gcs: socket.socket) -> tuple[str, int]:
             return address
 
 
-def command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int) -> None:
+def command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int, target_system: int = 1) -> None:
+    """DO_SET_MODE (custom mode ``main``.``sub``) from a ground station to ``target_system``'s autopilot."""
     link = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
-    msg = link.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
+    msg = link.command_long_encode(target_system, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, main, sub, 0, 0, 0, 0)
     gcs.sendto(msg.pack(link), to)
 
 

@@ -72,7 +72,7 @@ def test_a_ground_station_switching_px4_to_posctl_mid_circle_ends_the_flight_for
     )  # fmt: skip
     try:
         wait_for_line(app.stderr, "'circle' (position)")
-        command_mode(gcs.sock, gcs.to_px4, 3, 0)
+        command_mode(gcs.sock, gcs.to_px4, 3, 0, px4.system_id)
         out, err = app.communicate(timeout=TIMEOUT_S)
         mode_after = gcs.px4_main_mode
     finally:
