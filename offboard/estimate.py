@@ -16,7 +16,8 @@ frequency, the estimator's velocity at high frequency) and :func:`correct_veloci
 In flight EKF2 resets its position when it re-fuses an aiding source; PX4's own position controller then moves its
 setpoints by the reset's delta (``vehicle_local_position.delta_xy`` / ``delta_z``) so a reset never becomes a
 step. MAVLink's LOCAL_POSITION_NED carries no reset delta, but a reset shows as a jump between consecutive samples
-that no flying vehicle can make: :func:`position_jump` finds it against the kinematics of the previous sample.
+that no flying vehicle can make: :func:`position_jump` finds it against the kinematics of the previous sample, and
+:func:`heading_jump` a heading reset against the yaw rate.
 """
 
 from __future__ import annotations
@@ -103,6 +104,35 @@ def position_jump(previous: RigidBodyState, state: RigidBodyState) -> Vec3 | Non
     return d  # type: ignore[return-value]
 
 
+HEADING_JUMP_FLOOR_RAD = 0.1
+"""The smallest heading jump taken for a reset (5.7°): EKF2's heading resets on a magnetometer or GPS-yaw re-fusion
+are degrees; the estimate's heading noise between samples is hundredths of one."""
+MAX_YAW_ACCEL = 20.0  # rad/s²: beyond any multirotor's yaw authority (SIH's quad: a few rad/s²)
+_HEADING_TILT_MAX = math.radians(45.0)  # the heading of a steeper body is ill-conditioned (and flips pass through)
+
+
+def _heading(R) -> float:
+    return math.atan2(R[1][0], R[0][0])
+
+
+def heading_jump(previous: RigidBodyState, state: RigidBodyState) -> float | None:
+    """The heading reset (rad, about NED z) if ``state``'s heading cannot have followed from ``previous``'s by
+    turning, else None: the turn is the trapezoid of the yaw rate about the world's vertical, ``(R Omega)_z``, plus at
+    most ``MAX_YAW_ACCEL dt²/2``; beyond that and ``HEADING_JUMP_FLOOR_RAD`` is a reset. Bodies tilted more than 45°
+    are not judged."""
+    dt = state.t - previous.t
+    R0, R1 = previous.R, state.R
+    if not dt > 0.0 or min(R0[2][2], R1[2][2]) < math.cos(_HEADING_TILT_MAX):
+        return None
+    w0 = R0[2][0] * previous.Omega[0] + R0[2][1] * previous.Omega[1] + R0[2][2] * previous.Omega[2]
+    w1 = R1[2][0] * state.Omega[0] + R1[2][1] * state.Omega[1] + R1[2][2] * state.Omega[2]
+    d = _heading(R1) - _heading(R0) - 0.5 * (w0 + w1) * dt
+    d = math.atan2(math.sin(d), math.cos(d))
+    if abs(d) <= HEADING_JUMP_FLOOR_RAD + 0.5 * MAX_YAW_ACCEL * dt * dt:
+        return None
+    return d
+
+
 VELOCITY_BIAS_TIME_S = 1.0
 """Time constant of the velocity-bias filter: long enough to average the position derivative's noise (positions
 arrive at 30-100 Hz, paired with attitudes a few ms apart), short enough to follow a bias that drifts over
@@ -152,6 +182,7 @@ __all__ = [
     "SettleCriteria",
     "VelocityBias",
     "correct_velocity",
+    "heading_jump",
     "position_jump",
     "track_velocity_bias",
     "unsettled",

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from offboard.control.lee import ControlOutput, Integral, attitude_control, position_control, velocity_control
 from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint, attitude_setpoint, rate_setpoint
 from offboard.control.thrust import HoverThrustParams, HoverThrustTracker, ThrustModel, track
-from offboard.estimate import VelocityBias, correct_velocity, position_jump, track_velocity_bias
+from offboard.estimate import VelocityBias, correct_velocity, heading_jump, position_jump, track_velocity_bias
 from offboard.geometry import ZERO3, Vec3
 from offboard.plan.model import Plan
 from offboard.plan.sequencer import Sequencer, SequencerOutput
@@ -53,6 +53,7 @@ class Step:
     setpoint: Setpoint
     hover_thrust: HoverThrustTracker
     reset: Vec3 | None = None  # the position reset found at this step's state, if any (NED m)
+    heading_reset: float | None = None  # the heading reset found at this step's state, if any (rad about NED z)
     integral: Vec3 = ZERO3  # the force the integral asked for, -k_i e_i in A (N, NED: negative z pushes up)
 
 
@@ -86,7 +87,7 @@ class ControlPipeline:
         self._max_tilt = plan.limits.max_tilt
 
     def step(self, state: RigidBodyState) -> Step:
-        reset = self._find_reset(state)
+        reset, heading_reset = self._find_resets(state)
         raw = state
         self._velocity_bias = track_velocity_bias(self._velocity_bias, raw)
         state = correct_velocity(raw, self._velocity_bias)
@@ -114,19 +115,20 @@ class ControlPipeline:
         force = ZERO3
         if self._integral is not None:
             force = tuple(-k * e for k, e in zip(self._integral.k_i, self._e_i, strict=True))  # type: ignore[assignment]
-        return Step(seq, out, setpoint, tracker, reset, force)
+        return Step(seq, out, setpoint, tracker, reset, heading_reset, force)
 
-    def _find_reset(self, state: RigidBodyState) -> Vec3 | None:
+    def _find_resets(self, state: RigidBodyState) -> tuple[Vec3 | None, float | None]:
         previous = self._previous
-        if previous is None or previous.x == state.x:
-            return None
-        delta = position_jump(previous, state)
-        if delta is not None:
-            self.sequencer.shift(delta)
-            if self._tracker is not None:
-                # The filter's notion of "in the air" is a height above the ground it started on, which moved too.
-                self._tracker = dataclasses.replace(self._tracker, ground_z=self._tracker.ground_z + delta[2])
-        return delta
+        if previous is None:
+            return None, None
+        heading = heading_jump(previous, state)
+        delta = None if previous.x == state.x else position_jump(previous, state)
+        if delta is not None or heading is not None:
+            self.sequencer.shift(delta or ZERO3, heading or 0.0)
+        if delta is not None and self._tracker is not None:
+            # The filter's notion of "in the air" is a height above the ground it started on, which moved too.
+            self._tracker = dataclasses.replace(self._tracker, ground_z=self._tracker.ground_z + delta[2])
+        return delta, heading
 
     def _integrate(self, state: RigidBodyState, ref: TrajectoryPoint, position: bool, in_air: bool) -> Integral | None:
         """The integral for this step: ``e_i += (e_v + c1 e_x) dt`` since the previous step, clamped to its bound."""

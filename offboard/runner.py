@@ -453,13 +453,16 @@ class Flight:
                 self.progress(f"segment {ev.index + 1}/{len(self.plan.segments)} '{ev.name}' ({segment.mode})")
             else:
                 self.recorder.event(EventKind.SEGMENT_END, f"{ev.name}: {ev.reason}", t=ev.t, name=ev.name)
-        if step.reset is not None:
-            d = step.reset
+        if step.reset is not None or step.heading_reset is not None:
+            d = step.reset or (0.0, 0.0, 0.0)
+            turn = step.heading_reset or 0.0
             self.recorder.event(
                 EventKind.ESTIMATE_RESET,
-                f"the position estimate jumped by ({d[0]:.2f}, {d[1]:.2f}, {d[2]:.2f}) m: the reference moves with it",
+                f"the estimate jumped by ({d[0]:.2f}, {d[1]:.2f}, {d[2]:.2f}) m and {math.degrees(turn):.1f}°: "
+                "the reference moves with it",
                 t=state.t,
                 delta=d,
+                heading=turn,
             )
         reason = self._check(step, state)
         if reason is not None:

@@ -13,6 +13,7 @@ from offboard.estimate import (
     SettleCriteria,
     VelocityBias,
     correct_velocity,
+    heading_jump,
     position_jump,
     track_velocity_bias,
     unsettled,
@@ -109,3 +110,32 @@ def test_the_pipeline_moves_the_reference_with_a_reset_so_the_jump_is_not_comman
     assert after.control.e_x == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)  # no step in the error
     assert pipeline.sequencer.origin == pytest.approx((0.8, -0.5, -1.3), abs=1e-9)
     assert after.sequence.reference.x == pytest.approx((0.8, -0.5, -1.3), abs=1e-9)
+
+
+def _yawed(t: float, yaw: float, rate: float = 0.0, x=(0.0, 0.0, -1.0)) -> RigidBodyState:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return RigidBodyState(t, x, (0.0, 0.0, 0.0), ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0)), (0.0, 0.0, rate))
+
+
+def test_a_heading_reset_is_a_turn_the_yaw_rate_does_not_explain() -> None:
+    a = _yawed(1.0, 0.3, rate=2.0)
+    assert heading_jump(a, _yawed(1.02, 0.34, rate=2.0)) is None  # 2 rad/s for 20 ms
+    assert heading_jump(a, _yawed(1.02, 0.34 + 0.25, rate=2.0)) == pytest.approx(0.25, abs=1e-9)
+    assert heading_jump(_yawed(1.0, 3.1), _yawed(1.02, -3.1)) is None  # across ±pi is 0.08 rad, not 6.2
+    tilted = RigidBodyState(1.02, (0.0, 0.0, -1.0), R=((0.5, 0.0, 0.866), (0.0, 1.0, 0.0), (-0.866, 0.0, 0.5)))
+    assert heading_jump(a, tilted) is None  # a body tilted 60° (a flip) has no heading to judge
+
+
+def test_the_pipeline_turns_the_heading_reference_with_a_heading_reset() -> None:
+    plan = parse_toml(HOVER, "hold.toml")
+    pipeline = ControlPipeline(plan, (0.0, 0.0, -1.0))
+    before = pipeline.step(_yawed(0.0, 0.0))
+    assert before.heading_reset is None
+    after = pipeline.step(_yawed(0.02, 0.4))  # the heading estimate jumps 0.4 rad in 20 ms, no yaw rate
+    assert after.heading_reset == pytest.approx(0.4, abs=1e-9)
+    b1 = after.sequence.reference.b1
+    assert math.atan2(b1[1], b1[0]) == pytest.approx(
+        math.atan2(before.sequence.reference.b1[1], before.sequence.reference.b1[0]) + 0.4, abs=1e-9
+    )
+    assert after.control.e_R == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)  # no commanded turn
+    assert after.reset is None and pipeline.sequencer.origin == pytest.approx((0.0, 0.0, -1.0))

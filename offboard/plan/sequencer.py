@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from offboard.geometry import ZERO3, Vec3, add, norm, psi, sub
+from offboard.geometry import ZERO3, Vec3, add, matmul, matvec, norm, psi, sub
 from offboard.plan.build import BuiltSegment, build_hold, build_segment
 from offboard.plan.model import ControlMode, Output, Plan
 from offboard.reference import AttitudePoint, TrajectoryPoint
@@ -84,6 +84,7 @@ class Sequencer:
         self._action: Action | None = None
         self._last: TrajectoryPoint | AttitudePoint | None = None
         self._shift: Vec3 = ZERO3  # estimate resets since the active segment was built (it was built before them)
+        self._heading_shift = 0.0  # rad about NED z, likewise
 
     @property
     def active(self) -> BuiltSegment | None:
@@ -98,12 +99,15 @@ class Sequencer:
     def action(self) -> Action | None:
         return self._action
 
-    def shift(self, delta: Vec3) -> None:
-        """The position estimate jumped by ``delta`` (a reset, NED m): move the plan origin and the active reference
-        with it, as PX4's position controller moves its setpoints by a reset's delta, so that the jump is never
-        commanded as a step. Segments built later start from the state, in the estimate's new frame already."""
+    def shift(self, delta: Vec3, heading: float = 0.0) -> None:
+        """The estimate jumped by ``delta`` (a position reset, NED m) and turned by ``heading`` (a heading reset,
+        rad about NED z): move the plan origin and the active reference's position with the first, and turn the
+        active reference's heading (or attitude) with the second, as PX4's position controller moves its setpoints
+        by a reset's delta, so that the jump is never commanded as a step. Segments built later start from the
+        state, in the estimate's new frame; a heading the plan gives is taken in that frame."""
         self.origin = add(self.origin, delta)
         self._shift = add(self._shift, delta)
+        self._heading_shift += heading
 
     def step(self, state: RigidBodyState) -> SequencerOutput:
         events: list[SegmentEvent] = []
@@ -152,7 +156,7 @@ class Sequencer:
         except ValueError:
             self._finish("abort", state)
             return
-        self._active, self._t0, self._shift = built, state.t, ZERO3
+        self._active, self._t0, self._shift, self._heading_shift = built, state.t, ZERO3, 0.0
         events.append(SegmentEvent("started", index, built.segment.name, state.t))
         if built.hands_over:
             self._finish("land", state)
@@ -171,16 +175,14 @@ class Sequencer:
 
     def _finish(self, action: Action, state: RigidBodyState) -> None:
         self._active, self._t0 = build_hold(self.plan, state, self._start_accel()), state.t
-        self._shift = ZERO3
+        self._shift, self._heading_shift = ZERO3, 0.0
         self._action = action
 
     def _output(self, state: RigidBodyState, events: tuple[SegmentEvent, ...]) -> SequencerOutput:
         b = self._active
         assert b is not None
         tau = max(state.t - self._t0, 0.0)
-        ref = b.sample(tau)
-        if self._shift != ZERO3 and isinstance(ref, TrajectoryPoint):
-            ref = dataclasses.replace(ref, x=add(ref.x, self._shift))
+        ref = _shifted(b.sample(tau), self._shift, self._heading_shift)
         self._last = ref
         finished = self._action is not None
         return SequencerOutput(
@@ -195,6 +197,22 @@ class Sequencer:
             events=events,
             action=self._action,
         )
+
+
+def _shifted(ref: TrajectoryPoint | AttitudePoint, delta: Vec3, heading: float) -> TrajectoryPoint | AttitudePoint:
+    """``ref`` moved by ``delta`` and turned by ``heading`` about NED z (positions are not turned: PX4 turns only
+    its yaw setpoint on a heading reset)."""
+    if heading:
+        c, s = math.cos(heading), math.sin(heading)
+        Rz = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+        if isinstance(ref, AttitudePoint):
+            return dataclasses.replace(ref, R=matmul(Rz, ref.R))
+        ref = dataclasses.replace(
+            ref, b1=matvec(Rz, ref.b1), b1_dot=matvec(Rz, ref.b1_dot), b1_ddot=matvec(Rz, ref.b1_ddot)
+        )
+    if delta != ZERO3 and isinstance(ref, TrajectoryPoint):
+        ref = dataclasses.replace(ref, x=add(ref.x, delta))
+    return ref
 
 
 __all__ = ["Action", "EndReason", "SegmentEvent", "Sequencer", "SequencerOutput", "plan_origin"]
