@@ -83,6 +83,7 @@ class ControlPipeline:
         self._e_i: Vec3 = ZERO3
         self._previous: RigidBodyState | None = None
         self._velocity_bias = VelocityBias()
+        self._last_mode: str | None = None
         # The plan's tilt limit bounds the commanded thrust direction too (lee._limit_tilt), not only the reference.
         self._max_tilt = plan.limits.max_tilt
 
@@ -111,7 +112,7 @@ class ControlPipeline:
         else:
             setpoint = attitude_setpoint(out, self.thrust_model)
         self._last_thrust = self.thrust_model.relative(setpoint.thrust)
-        self._previous = raw
+        self._previous, self._last_mode = raw, seq.mode
         force = ZERO3
         if self._integral is not None:
             force = tuple(-k * e for k, e in zip(self._integral.k_i, self._e_i, strict=True))  # type: ignore[assignment]
@@ -121,7 +122,8 @@ class ControlPipeline:
         previous = self._previous
         if previous is None:
             return None, None
-        heading = heading_jump(previous, state)
+        # Attitude segments (flips) turn the body fast about every axis: the heading is judged in the others only.
+        heading = heading_jump(previous, state) if self._last_mode != "attitude" else None
         delta = None if previous.x == state.x else position_jump(previous, state)
         if delta is not None or heading is not None:
             self.sequencer.shift(delta or ZERO3, heading or 0.0)
