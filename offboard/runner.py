@@ -373,9 +373,20 @@ class Flight:
         self._expect(None)
         line = f"{what}: control stays with the pilot"
         self.taken_over = line
-        recent = [t.text for t in self.vehicle.status_log if t.rx_time >= self.vehicle.link.now() - _TAKE_OVER_TEXTS_S]
-        self.recorder.event(EventKind.HANDED_OVER, line, mode=mode, armed=armed, statustexts=recent)
-        self.progress(line + (f" (the autopilot said: {'; '.join(recent)})" if recent else ""))
+        link = self.vehicle.link
+        since = link.now() - _TAKE_OVER_TEXTS_S
+        recent = [t.text for t in self.vehicle.status_log if t.rx_time >= since]
+        commands = [
+            f"{c.message} from system {c.system} component {c.component} through {f.url}"
+            for f in link.forwards
+            if (c := f.last_command) is not None and c.at >= since
+        ]
+        self.recorder.event(
+            EventKind.HANDED_OVER, line, mode=mode, armed=armed, statustexts=recent, commands_seen=commands
+        )
+        said = [f"the autopilot said: {'; '.join(recent)}"] if recent else []
+        said += [f"just before: {'; '.join(commands)}"] if commands else []
+        self.progress(line + (f" ({'; '.join(said)})" if said else ""))
         if not self._interrupted.done():
             self._interrupted.set_result(None)  # ends a wait for landing: it is not the app's any more
         self._end("taken over", line)

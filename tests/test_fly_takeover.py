@@ -22,6 +22,9 @@ from flight_helpers import (
     vehicle_address,
     wait_for_line,
 )
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.link.forward import command_source
 
 TIMEOUT_S = 120
 
@@ -112,3 +115,49 @@ def test_a_px4_failsafe_taking_the_vehicle_is_named_and_obeyed(tmp_path: Path, g
     assert any("Failsafe" in t for t in event.fields["statustexts"])
     assert [m.get_type() for m in sent] == []
     assert summary["completed"] is False and summary["failsafes"] == []  # not the app's own failsafe
+
+
+def test_a_ground_station_forwarded_through_the_app_is_named_when_it_takes_the_vehicle(
+    tmp_path: Path, gcs: socket.socket
+) -> None:
+    """QGroundControl on the app's --forward endpoint (the vehicle's only link is the app's): its command goes to
+    the autopilot through the app, and the take-over line names the system that sent it."""
+    forward_port = free_port()
+    command = offboard_command("fly", str(PLANS / "circle.toml"), "--speed", "max")
+    command += ["--forward", f"udpin://127.0.0.1:{forward_port}", "--summary", str(tmp_path / "summary.json")]
+    command += ["--log", str(tmp_path / "flight.mcap")]
+    app = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    to_app = ("127.0.0.1", forward_port)
+    hello = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    try:
+        wait_for_line(app.stderr, "'circle' (position)")
+        gcs.sendto(
+            hello.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(hello), to_app
+        )
+        command_mode(gcs, to_app, 4, 3)
+        out, err = app.communicate(timeout=TIMEOUT_S)
+    finally:
+        _stop(app)
+    assert app.returncode == 1, out + err
+    line = "the autopilot left OFFBOARD for AUTO.LOITER: control stays with the pilot"
+    assert line in out + err
+    assert f"COMMAND_LONG from system 255 component 190 through udpin://127.0.0.1:{forward_port}" in err
+    event, sent = after_take_over(tmp_path / "flight.mcap")
+    assert event.fields["commands_seen"] == [
+        f"COMMAND_LONG from system 255 component 190 through udpin://127.0.0.1:{forward_port}"
+    ]
+    assert [m.get_type() for m in sent] == []
+
+
+def test_a_command_frame_is_known_by_its_header_alone() -> None:
+    link = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    long = link.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0).pack(link)
+    assert command_source(long) == (255, 190, "COMMAND_LONG")
+    hb = link.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(link)
+    assert command_source(hb) is None
+    v1 = mavlink.MAVLink(None, srcSystem=7, srcComponent=8)
+    v1.WIRE_PROTOCOL_VERSION = "1.0"
+    assert command_source(v1.set_mode_encode(1, 1, 0).pack(v1, force_mavlink1=True)) == (7, 8, "SET_MODE")

@@ -19,7 +19,9 @@ ground station spoke, tcpin without a client) what it would send is counted as d
 is not known yet for what comes from the endpoint.
 
 ``ForwardCounters`` per endpoint, for the flight summary: frames and bytes each way, frames dropped each way, bad
-stretches from the endpoint, socket errors.
+stretches from the endpoint, socket errors. The one thing read of the ground station's traffic is who sent the last
+command (:class:`CommandSeen`, from the frame's header alone): when the vehicle is taken from the app, that says
+which ground station did it.
 """
 
 from __future__ import annotations
@@ -50,12 +52,42 @@ class ForwardCounters:
         return dataclasses.asdict(self)
 
 
-class Forward:
-    """One forward endpoint. ``to_autopilot(data)`` sends whole frames to the autopilot and says whether they went."""
+_COMMAND_IDS = {76: "COMMAND_LONG", 75: "COMMAND_INT", 11: "SET_MODE"}
 
-    def __init__(self, url: AnyUrl, to_autopilot: Callable[[bytes], bool]) -> None:
+
+@dataclass(frozen=True, slots=True)
+class CommandSeen:
+    """A command frame relayed from the ground station: its source system and component, message name, and when
+    (the link clock, s)."""
+
+    system: int
+    component: int
+    message: str
+    at: float
+
+
+def command_source(frame: bytes) -> tuple[int, int, str] | None:
+    """(system, component, message) of a MAVLink 1 or 2 frame carrying a command (COMMAND_LONG, COMMAND_INT,
+    SET_MODE), read from its header; None for any other frame."""
+    if frame[0] == 0xFD and len(frame) >= 10:
+        sysid, compid, msgid = frame[5], frame[6], frame[7] | frame[8] << 8 | frame[9] << 16
+    elif frame[0] == 0xFE and len(frame) >= 6:
+        sysid, compid, msgid = frame[3], frame[4], frame[5]
+    else:
+        return None
+    name = _COMMAND_IDS.get(msgid)
+    return None if name is None else (sysid, compid, name)
+
+
+class Forward:
+    """One forward endpoint. ``to_autopilot(data)`` sends whole frames to the autopilot and says whether they went;
+    ``now`` is the link clock, for :attr:`last_command`."""
+
+    def __init__(self, url: AnyUrl, to_autopilot: Callable[[bytes], bool], now: Callable[[], float]) -> None:
         self.url = url
         self.counters = ForwardCounters()
+        self.last_command: CommandSeen | None = None
+        self._now = now
         self._to_autopilot = to_autopilot
         self._port: Port = make_port(url, Handlers(self._received, self._error, self._connection))
         self._stream = FrameStream() if self._port.stream else None
@@ -89,6 +121,10 @@ class Forward:
         c.from_gcs_bad += bad
         if not frames:
             return
+        for frame in frames:
+            source = command_source(frame)
+            if source is not None:
+                self.last_command = CommandSeen(*source, self._now())
         joined = b"".join(frames)
         if self._to_autopilot(joined):
             c.from_gcs_frames += len(frames)
@@ -104,4 +140,4 @@ class Forward:
             self._stream.reset()
 
 
-__all__ = ["Forward", "ForwardCounters"]
+__all__ = ["CommandSeen", "Forward", "ForwardCounters", "command_source"]

@@ -186,7 +186,7 @@ class MavlinkLink:
         self._port = make_port(self.url, Handlers(self.handle_datagram, self._error_received, self._stream_connection))
         self._stream = FrameStream() if self._port.stream else None
         self.forwards: tuple[Forward, ...] = tuple(
-            Forward(parse_link_url(f) if isinstance(f, str) else f, self._relay_to_autopilot) for f in forward
+            Forward(parse_link_url(f) if isinstance(f, str) else f, self._relay_to_autopilot, self.now) for f in forward
         )
         """The forward endpoints, in the order given; each has its ``url`` and ``counters``."""
         self._ticker: asyncio.Task[None] | None = None
