@@ -253,6 +253,14 @@ class Flight:
                 with contextlib.suppress(CommandRefused):
                     await v.disarm()
                 return await self._landed()
+            if isinstance(self.plan.segments[-1].reference, LandRef):
+                # The controlled descent has reached the ground by the estimate, but PX4's land detector has not
+                # said so yet (on SIH the height estimate can be 0.3 m off): PX4's own landing finishes it, with
+                # its thrust ramp-down and disarm, rather than a Hold on (or just above) the ground.
+                self.progress("plan done: not yet on the ground for the autopilot, finishing with AUTO.LAND")
+                self._expect("AUTO.LAND")
+                await v.land()
+                return await self._landed()
             await v.hold()
             return self._completed("plan done: vehicle holding position")
         self.recorder.event(EventKind.PLAN_ABORTED, reason, reason=reason)
