@@ -92,7 +92,9 @@ class ControlPipeline:
         raw = state
         self._velocity_bias = track_velocity_bias(self._velocity_bias, raw)
         state = correct_velocity(raw, self._velocity_bias)
-        tracker = self._track(state)
+        # The hover-thrust filter differentiates the velocity: a slowly varying bias does not matter to it, the
+        # correction's own variation would.
+        tracker = self._track(raw)
         if self.estimated:
             self.thrust_model = ThrustModel.from_estimate(
                 tracker.estimate, self._vehicle.mass, self._vehicle.g, self.thrust_model.curve

@@ -241,7 +241,10 @@ def update(
 
 
 # The tracker's own constants (not PX4's: PX4 reads the acceleration from its EKF and in_air from its land detector).
-IN_AIR_HEIGHT = 0.1  # m above the first state: airborne, clear of the ground's contact forces
+IN_AIR_HEIGHT = 0.5
+"""m above the first state: airborne, clear of the ground's contact forces, and above what an estimate wanders while
+the vehicle still sits on the ground (PX4 SIH's height estimate moved 0.14 m within a second of arming, which at
+0.1 m had the filter fuse zero acceleration under idle thrust and walk down to 0.29)."""
 ACCEL_FILTER_TIME = 0.05  # s, low-pass on the differentiated velocity (and, to match, on the thrust)
 MAX_SAMPLE_GAP = 0.5  # s between states beyond which the velocity difference is no acceleration any more
 
