@@ -20,6 +20,7 @@ from px4_sitl import (
     ENV_VAR,
     SKIP_REASON,
     SOUND_ESTIMATE_PARAMS,
+    TIER_SPEED,
     Px4,
     Runtime,
     RuntimeNotFound,
@@ -49,25 +50,11 @@ def px4_runtime() -> Runtime:
         pytest.fail(str(exc))
 
 
-TIER_SPEED = 2.0
-"""PX4's lockstep clock in the tier runs at twice real time, which halves the tier's wall time (the survey alone
-flies 289 s). The app keeps to the vehicle's clock, so a flight is the same flight; only the link's latency doubles
-in vehicle time. Measured: the circle with body-rate output 13.6 / 29.2 cm (RMS / max) at 2x, 10.8 / 20.1 cm at
-1x; 4x ended in a tilt failsafe (px4-sitl's README). The stock new-user hover flies at 1x, as a user runs it."""
-
-
 @pytest.fixture
 def px4(px4_runtime: Runtime, tmp_path: Path) -> Iterator[Px4]:
     """A fresh PX4 SITL for this test (its own work folder, the first free instance) with the EKF2 parameters that
     make SIH's estimate sound (:data:`px4_sitl.SOUND_ESTIMATE_PARAMS`) at :data:`TIER_SPEED`, stopped by PID."""
     with running_px4(px4_runtime, tmp_path / "px4", params=SOUND_ESTIMATE_PARAMS, speed=TIER_SPEED) as sitl:
-        yield sitl
-
-
-@pytest.fixture
-def stock_px4(px4_runtime: Runtime, tmp_path: Path) -> Iterator[Px4]:
-    """A fresh PX4 SITL with PX4's own parameters, as a new user starts it."""
-    with running_px4(px4_runtime, tmp_path / "px4") as sitl:
         yield sitl
 
 

@@ -89,6 +89,13 @@ truth): z 0.58 / 0.95 m stock, 0.22 / 0.35 m with these; vy 0.33 -> 0.15 m/s; ya
 at 12.8 s of PX4 time instead of 35. docs/px4.md has the table."""
 
 
+TIER_SPEED = 2.0
+"""PX4's lockstep clock in the tier runs at twice real time, which halves the tier's wall time (the survey alone
+flies 289 s). The app keeps to the vehicle's clock, so a flight is the same flight; only the link's latency doubles
+in vehicle time. Measured: the circle with body-rate output 13.6 / 29.2 cm (RMS / max) at 2x, 10.8 / 20.1 cm at
+1x; 4x ended in a tilt failsafe (px4-sitl's README). The stock new-user hover flies at 1x, as a user runs it."""
+
+
 def _bin_folder(runtime: Runtime, folder: Path, params: Mapping[str, float]) -> Path:
     """``folder/px4`` -> the runtime's binary, every ``px4-*`` alias as a symlink to it, and, with ``params``, a
     ``px4-rc.params`` of ``param set`` lines: PX4's start-up script sources that file from its own bin folder

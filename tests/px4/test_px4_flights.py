@@ -11,6 +11,7 @@ the error against SIH's ground truth is reported beside it, and gated for the ho
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -19,7 +20,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from px4_sitl import Px4
+from px4_sitl import SOUND_ESTIMATE_PARAMS, TIER_SPEED, Px4, Runtime, running_px4
+
+from offboard.log.reader import open_log
+from offboard.log.schema import EventKind, EventRecord
 
 ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "flightplans"
@@ -97,19 +101,49 @@ FLIGHTS: dict[str, tuple[str, Gate]] = {
 }
 
 
-@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
+HEADING_LOST_RAD = math.radians(45.0)
+"""A heading reset this large in flight is PX4's EKF2 losing its heading (seen once in ~30 tier flights: the estimate
+jumped 153° while the truth stayed within 5°, then back 4 s later), not something a controller flying on that
+estimate can be judged by. Such a flight is flown once more on a fresh PX4, and the report says so."""
+
+
+def heading_lost(log: Path) -> float | None:
+    """The largest heading reset (rad) the app saw in flight, if one is beyond HEADING_LOST_RAD."""
+    turns = [
+        abs(r.fields.get("heading", 0.0))
+        for r in open_log(log).records()
+        if isinstance(r, EventRecord) and r.kind == EventKind.ESTIMATE_RESET
+    ]
+    worst = max(turns, default=0.0)
+    return worst if worst > HEADING_LOST_RAD else None
+
+
+@pytest.mark.timeout(2 * FLIGHT_TIMEOUT_S + 240)
 @pytest.mark.parametrize("plan", list(FLIGHTS))
-def test_plan_flies_on_px4_within_its_gates(plan: str, px4: Px4, tmp_path: Path, report) -> None:
+def test_plan_flies_on_px4_within_its_gates(plan: str, px4_runtime: Runtime, tmp_path: Path, report) -> None:
     output, gate = FLIGHTS[plan]
-    fly_and_gate(px4, tmp_path, report, plan, gate, "--output", output)
+    fly_and_gate(px4_runtime, tmp_path, report, plan, gate, "--output", output)
 
 
-def fly_and_gate(px4: Px4, tmp_path: Path, report, plan: str, gate: Gate, *extra: str) -> None:
-    """Fly ``plan`` to completion, merge PX4's ULog, report both figures and hold them to ``gate``."""
-    flight = fly_px4(px4, tmp_path, plan, *extra)
-    check_flight(flight, px4)
+def fly_and_gate(
+    runtime: Runtime, tmp_path: Path, report, plan: str, gate: Gate, *extra: str, stock: bool = False
+) -> None:
+    """Fly ``plan`` to completion on a fresh PX4 (the tier's, or ``stock``), merge PX4's ULog, report both figures
+    and hold them to ``gate``; once more if PX4's estimate lost its heading in flight (:data:`HEADING_LOST_RAD`)."""
+    for attempt in (1, 2):
+        folder = tmp_path / f"attempt{attempt}"
+        folder.mkdir()
+        params, speed = ({}, 1.0) if stock else (SOUND_ESTIMATE_PARAMS, TIER_SPEED)
+        with running_px4(runtime, folder / "px4", params=params, speed=speed) as px4:
+            flight = fly_px4(px4, folder, plan, *extra)
+            lost = heading_lost(flight.log) if flight.log.exists() else None
+            if lost is not None and attempt == 1:
+                report("flown again", f"PX4's estimate reset its heading by {math.degrees(lost):.0f}° in flight")
+                continue
+            check_flight(flight, px4)
+            truth = truth_summary(px4, flight, folder)
+        break
     s = flight.summary
-    truth = truth_summary(px4, flight, tmp_path)
     report("vs estimate RMS / max", f"{_cm(s['rms_position_error_m'])} / {_cm(s['max_position_error_m'])}")
     report(
         "vs truth RMS / max",
@@ -121,13 +155,13 @@ def fly_and_gate(px4: Px4, tmp_path: Path, report, plan: str, gate: Gate, *extra
         assert truth["rms_position_error_truth_m"] <= gate.truth_rms
 
 
-@pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
-def test_hover_on_stock_px4_as_a_new_user_flies_it(stock_px4: Px4, tmp_path: Path, report) -> None:
+@pytest.mark.timeout(2 * FLIGHT_TIMEOUT_S + 240)
+def test_hover_on_stock_px4_as_a_new_user_flies_it(px4_runtime: Runtime, tmp_path: Path, report) -> None:
     """PX4 with its own parameters, the app started right after it with no option but the link: it waits out
     PX4's 35-38 s warm-up and the estimate's settling by itself. Gated on PX4's estimate as the other flights;
     against the truth stock SIH's height estimate (GPS height, 0.5 m of noise) is what limits it, reported."""
     hover = FLIGHTS["hover.toml"][1]
-    fly_and_gate(stock_px4, tmp_path, report, "hover.toml", Gate(hover.rms, hover.max))
+    fly_and_gate(px4_runtime, tmp_path, report, "hover.toml", Gate(hover.rms, hover.max), stock=True)
 
 
 @pytest.mark.timeout(FLIGHT_TIMEOUT_S + 240)
