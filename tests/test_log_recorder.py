@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -618,19 +618,33 @@ else:
             step()
         rec.flush()
         print("flushed", flush=True)
-        while True:
+        while True:  # flat out, flushing as the runner does (every simulated second), which bounds the queue
             step()
+            if how != "flat-out" and n % 250 == 0:
+                rec.flush()
 """
 
 
-def _child(how: str, path: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-c", CHILD, how, str(path)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+@pytest.fixture
+def spawn() -> Iterator[Callable[[str, Path], subprocess.Popen[str]]]:
+    """Starts the recording child program; kills each one by its PID when the test ends, passed or not."""
+    started: list[subprocess.Popen[str]] = []
+
+    def start(how: str, path: Path) -> subprocess.Popen[str]:
+        started.append(subprocess.Popen(
+            [sys.executable, "-c", CHILD, how, str(path)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        ))  # fmt: skip
+        return started[-1]
+
+    yield start
+    for process in started:
+        if process.poll() is None:
+            process.kill()
+        process.communicate()
 
 
 def _eventually(condition: Callable[[], bool], timeout_s: float = 20.0) -> None:
@@ -651,9 +665,9 @@ def _wait_flushed(child: subprocess.Popen[str]) -> None:
     assert child.stdout.readline().strip() == "flushed", child.stderr.read() if child.stderr else ""
 
 
-def test_kill_9_while_writing_flat_out_leaves_a_readable_prefix(tmp_path: Path) -> None:
+def test_kill_9_while_writing_flat_out_leaves_a_readable_prefix(tmp_path: Path, spawn) -> None:
     path = tmp_path / "killed.mcap"
-    child = _child("run", path)
+    child = spawn("flat-out", path)
     _wait_flushed(child)
     size = path.stat().st_size
     _eventually(lambda: path.stat().st_size > size + 50_000)  # more chunks written while it runs flat out
@@ -666,11 +680,11 @@ def test_kill_9_while_writing_flat_out_leaves_a_readable_prefix(tmp_path: Path) 
     assert sum(1 for _ in log.records(schema.SETPOINT)) in (len(times) - 1, len(times))
 
 
-def test_the_periodic_flush_bounds_what_a_kill_9_loses(tmp_path: Path) -> None:
+def test_the_periodic_flush_bounds_what_a_kill_9_loses(tmp_path: Path, spawn) -> None:
     """Without any explicit flush, what was recorded reaches the file within the flush interval (0.2 s here, the
     deadline is generous for a loaded machine), so kill -9 loses nothing that was recorded before it."""
     path = tmp_path / "batches.mcap"
-    child = _child("batches", path)
+    child = spawn("batches", path)
     assert child.stdin is not None and child.stdout is not None
     for _ in range(3):
         child.stdin.write("go\n")
@@ -683,9 +697,9 @@ def test_the_periodic_flush_bounds_what_a_kill_9_loses(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_ctrl_c_and_sigterm_finish_the_file(tmp_path: Path, sig: signal.Signals) -> None:
+def test_ctrl_c_and_sigterm_finish_the_file(tmp_path: Path, sig: signal.Signals, spawn) -> None:
     path = tmp_path / "signalled.mcap"
-    child = _child("sigterm" if sig == signal.SIGTERM else "run", path)
+    child = spawn("sigterm" if sig == signal.SIGTERM else "run", path)
     _wait_flushed(child)
     child.send_signal(sig)
     child.communicate(timeout=30)
@@ -697,9 +711,9 @@ def test_ctrl_c_and_sigterm_finish_the_file(tmp_path: Path, sig: signal.Signals)
     assert len(times) >= 500 and times == [float(i) for i in range(len(times))]
 
 
-def test_a_program_that_ends_without_close_still_finishes_the_file(tmp_path: Path) -> None:
+def test_a_program_that_ends_without_close_still_finishes_the_file(tmp_path: Path, spawn) -> None:
     path = tmp_path / "no-close.mcap"
-    child = _child("no-close", path)
+    child = spawn("no-close", path)
     _, err = child.communicate(timeout=30)
     assert child.returncode == 0, err
     with warnings.catch_warnings():

@@ -352,28 +352,53 @@ async def test_restream_udpin_waits_for_the_ground_station(flown):
     assert result.destination == transport.get_extra_info("sockname")[:2]
 
 
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: each datagram says how many the kernel dropped before it
+
+
+def _is_subsequence(part: list[bytes], whole: list[bytes]) -> bool:
+    rest = iter(whole)
+    return all(any(d == w for w in rest) for d in part)
+
+
 def test_cli_restream_to_a_pymavlink_socket(flown, capsys):
+    """Every datagram is sent, in order and unchanged. Loopback UDP may still drop some when the receiving thread
+    is starved of the CPU (a loaded 2-core machine): the kernel counts those (SO_RXQ_OVFL), and the test accounts
+    for each one, so a datagram the replay failed to send cannot pass for one the kernel dropped."""
     log, _ = flown
     recorded = [r.data for r in open_log(log).records(MAVLINK_IN)]
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    sock.settimeout(10.0)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+    sock.settimeout(30.0)
+    end = b"end of the test"
     received: list[bytes] = []
+    dropped = [0]
 
     def receive() -> None:
-        while len(received) < len(recorded):
-            received.append(sock.recv(65536))
+        while True:
+            data, ancillary, _, _ = sock.recvmsg(65536, socket.CMSG_SPACE(4))
+            for level, kind, value in ancillary:
+                if (level, kind) == (socket.SOL_SOCKET, SO_RXQ_OVFL):
+                    dropped[0] = int.from_bytes(value[:4], sys.byteorder)
+            if data == end:
+                return
+            received.append(data)
 
     reader = threading.Thread(target=receive)
     reader.start()
     try:
         code, out, err = _replay(capsys, str(log), "--to", f"udpout://127.0.0.1:{sock.getsockname()[1]}",
                                  "--speed", "50")  # fmt: skip
-        reader.join(15.0)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+            sender.sendto(end, sock.getsockname())
+        reader.join(30.0)
     finally:
         sock.close()
     assert code == 0, err
-    assert received == recorded
+    assert not reader.is_alive()
+    assert len(received) + dropped[0] == len(recorded) and len(received) > len(recorded) // 2
+    assert _is_subsequence(received, recorded)
     assert f"re-streamed {len(recorded)} datagrams" in out
     assert "at 50x" in err
 
