@@ -30,9 +30,12 @@ was measured:
 * AUTO.TAKEOFF climbs at MPC_TKO_SPEED to MIS_TAKEOFF_ALT above home (or ``param7`` AMSL), then holds (LOITER);
   AUTO.LOITER holds where it was entered; AUTO.LAND descends at MPC_LAND_SPEED (faster above MPC_LAND_ALT2/ALT1);
   AUTO.RTL climbs to RTL_RETURN_ALT, returns at MPC_XY_CRUISE and lands. These fly the plant's position controller.
-* Without sticks (the stub has no RC), manual modes fly centred sticks: POSCTL holds position, ALTCTL holds altitude
-  and brakes horizontally, STABILIZED/MANUAL level at MPC_THR_HOVER, ACRO zero rates at MPC_THR_HOVER. (PX4 SITL
-  without RC measurably runs POSCTL as the offboard-loss fallback, so these modes count as runnable.)
+* Manual modes (MANUAL, STABILIZED, ACRO, ALTCTL, POSCTL) need manual control, as on PX4 SITL (no RC; a ground
+  station's joystick, MANUAL_CONTROL, fresh within COM_RC_LOSS_T): without it a disarmed vehicle takes the mode
+  but cannot arm in it (UNINIT, no PREARM_CHECK; measured on v1.15), and an armed one refuses to switch to it. The
+  offboard-loss fallback enters POSCTL regardless, as PX4 does. The stub flies centred sticks whatever the axes say:
+  POSCTL holds position, ALTCTL holds altitude and brakes horizontally, STABILIZED/MANUAL level at MPC_THR_HOVER,
+  ACRO zero rates at MPC_THR_HOVER.
 
 Everything takes the simulated time and a :class:`Sample` of the vehicle; nothing reads a clock or a socket.
 """
@@ -146,6 +149,8 @@ _AUTO_SUB_MODES = {
 }
 _MAIN_AUTO = 4
 # Modes that never run here: no mission, no follow target, no landing target, not a VTOL.
+_NEEDS_STICKS = frozenset({Mode.MANUAL, Mode.STABILIZED, Mode.ACRO, Mode.ALTCTL, Mode.POSCTL})
+"""Modes that need manual control (PX4's ``mode_req_manual_control``): RC or a ground station's MANUAL_CONTROL."""
 _NEVER_RUNS = frozenset({Mode.AUTO_MISSION, Mode.AUTO_FOLLOW_TARGET, Mode.AUTO_PRECLAND, Mode.AUTO_VTOL_TAKEOFF})
 # mode_req_prevent_arming
 _PREVENTS_ARMING = frozenset(
@@ -214,6 +219,7 @@ class Settings:
     cruise_speed: float = 5.0  # MPC_XY_CRUISE, m/s
     rtl_return_altitude: float = 60.0  # RTL_RETURN_ALT, m above home
     manual_thrust: float = 0.5  # MPC_THR_HOVER: the collective of a centred throttle stick
+    manual_loss_timeout: float = 0.5  # COM_RC_LOSS_T, s: manual control (RC or joystick) is lost this long after
 
 
 @dataclass(frozen=True, slots=True)
@@ -291,6 +297,7 @@ class Commander:
     ready_at: float = 0.0  # s: the warm-up ends (pre-arm checks can pass from then on)
     failsafe: bool = False  # a failsafe action is active
     unstable_reported: bool = False  # UNSTABLE_TEXT has been sent
+    manual_at: float = -math.inf  # s: the latest MANUAL_CONTROL addressed to the vehicle
 
     def ready(self, t: float) -> bool:
         """The estimator's warm-up is over (GPS fused, pre-arm checks no longer fail for it)."""
@@ -299,10 +306,15 @@ class Commander:
     def offboard_signal(self, t: float) -> bool:
         return t < self.offboard_at + self.settings.offboard_loss_timeout
 
+    def manual_control(self, t: float) -> bool:
+        return t < self.manual_at + self.settings.manual_loss_timeout
+
     def can_run(self, mode: Mode, t: float) -> bool:
         """Whether ``mode`` can run now (PX4 ``canRun``: the mode's requirements are met)."""
         if mode is Mode.OFFBOARD:
             return self.offboard_signal(t)
+        if mode in _NEEDS_STICKS:
+            return self.manual_control(t)
         return mode not in _NEVER_RUNS and mode is not Mode.TERMINATION
 
     def can_arm(self, t: float) -> bool:
@@ -577,6 +589,12 @@ def on_setpoint(c: Commander, setpoint: OffboardSetpoint, t: float) -> Commander
         return c
     command = setpoint.command if c.mode is Mode.OFFBOARD and setpoint.command is not None else c.offboard_command
     return dataclasses.replace(c, offboard_at=t, offboard_attitude=setpoint.attitude, offboard_command=command)
+
+
+def on_manual_control(c: Commander, t: float) -> Commander:
+    """A MANUAL_CONTROL addressed to the vehicle (a ground station's joystick): the manual modes can run. The stub
+    flies centred sticks whatever the axes say."""
+    return dataclasses.replace(c, manual_at=t)
 
 
 # --- time ------------------------------------------------------------------------------------------------------------

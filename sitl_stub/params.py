@@ -61,6 +61,7 @@ SPECS: tuple[ParamSpec, ...] = (
     _real("IMU_DGYRO_CUTOFF", vehicle="rate.dgyro_cutoff"),
     _real("IMU_GYRO_CUTOFF", vehicle="rate.gyro_cutoff"),
     _int("MAV_FWDEXTSP", default=1),
+    _int("MAV_SYS_ID", default=1),  # the vehicle's system id; as on PX4, a new value would act after a reboot
     _real("MC_PITCHRATE_D", vehicle="rate.pitch.d"),
     _real("MC_PITCHRATE_FF", vehicle="rate.pitch.ff"),
     _real("MC_PITCHRATE_I", vehicle="rate.pitch.i"),
@@ -171,6 +172,9 @@ class Params:
             else:
                 values.append(spec.default)
         return Params(tuple(values))
+
+    def with_sysid(self, sysid: int) -> Params:
+        return self.with_value(_INDEX["MAV_SYS_ID"], float(sysid))
 
     def __len__(self) -> int:
         return len(self.values)

@@ -7,7 +7,8 @@ streams and the clock.
 
 It talks as PX4's offboard link does (sysid 1 by default, compid 1; HEARTBEAT type 2, autopilot 12) and, with a
 ``gcs_port``, as PX4 SITL's ground-station link too: a second socket with the GCS stream rates, taking commands for
-the same vehicle and acknowledging them there, while STATUSTEXTs go out on both. It answers as PX4's
+the same vehicle and acknowledging them there, while STATUSTEXTs go out on each link a ground station has been
+heard on (a GCS HEARTBEAT), as PX4 v1.15 does. It answers as PX4's
 ``mavlink`` module (``mavlink_receiver.cpp``, ``handle_message_command_both``): a command whose target is not this
 vehicle is acknowledged FAILED unless that target has been heard on the link (SITL forwards such commands, so they
 are ignored); REQUEST_MESSAGE sends the message *before* its ACCEPTED; SET_MESSAGE_INTERVAL answers FAILED for
@@ -141,9 +142,11 @@ def _thrust_body(msg: mavlink.MAVLink_message) -> tuple[float, float, float]:
 
 class _Link:
     """One MAVLink link of the vehicle: its UDP endpoint, whose messages go to ``handle`` with this link (so replies
-    go back the way the request came), and the schedule of the streams it gets."""
+    go back the way the request came), the schedule of the streams it gets, and whether a ground station (a GCS
+    heartbeat) has been heard on it: PX4 v1.15 sends STATUSTEXT only to such links (measured: an onboard peer that
+    never sent one gets no text, not even a refusal's)."""
 
-    __slots__ = ("endpoint", "schedule")
+    __slots__ = ("endpoint", "gcs_heard", "schedule")
 
     def __init__(
         self,
@@ -155,10 +158,15 @@ class _Link:
         **endpoint_options: Any,
     ) -> None:
         self.schedule = streams.Schedule(TICK_US, gcs=gcs)
+        self.gcs_heard = False
         self.endpoint = Endpoint(remote, lambda msg, addr: handle(msg, self), sysid, COMPID, **endpoint_options)
 
     def send(self, messages: Iterable[mavlink.MAVLink_message]) -> None:
         self.endpoint.send(messages)
+
+    def texts(self, texts: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLink_message]:
+        """The STATUSTEXTs this link gets of ``texts``."""
+        return texts if self.gcs_heard else []
 
 
 class Simulator:
@@ -225,13 +233,14 @@ class Simulator:
         estimator = self._vehicle.estimator
         self._estimator = Estimator(estimator, seed, warmup) if estimator.enabled else None
         self._estimate = self._plant.state
-        self._params = params.Params.defaults(self._vehicle, commander.Settings())
+        self._params = params.Params.defaults(self._vehicle, commander.Settings()).with_sysid(sysid)
         self._settings = self._params.settings(commander.Settings())
         self._fwdextsp = True
         self._failure_injection = False
         self._time_us = 0
         self._epoch_us = int(time.time() * 1e6)
         self._commander = commander.boot(self._settings, self._origin, self._sample(), ready_at=warmup)
+        self._attitude_at_us = round(max(0.0, warmup - streams.ATTITUDE_LEAD_S) * 1e6)
         self._seen: set[tuple[int, int]] = set()
         self.counters = SimCounters()
         self._text_id = 0
@@ -272,6 +281,8 @@ class Simulator:
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
             mavlink.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
             mavlink.MAVLINK_MSG_ID_PING: self._on_ping,
+            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
+            mavlink.MAVLINK_MSG_ID_MANUAL_CONTROL: self._on_manual_control,
         }
 
     # --- lifecycle -----------------------------------------------------------------------------------------------
@@ -422,9 +433,12 @@ class Simulator:
             self._estimate = self._estimator.step(sample.t, plant.state)
         texts = [m for n in notices for m in self._statustext(*n)] if notices else []
         due = self._onboard.schedule.due(now_us)
+        blind = now_us < self._attitude_at_us
+        if blind:
+            due = [s for s in due if s.msg_id not in streams.NEED_ATTITUDE]
         tel = None
         if due or texts:
-            out = list(texts)
+            out = self._onboard.texts(texts)
             tel = self._telemetry()
             lockstep_id = self._lockstep_id
             sync = False
@@ -434,9 +448,11 @@ class Simulator:
             endpoint.send(out, mark=sync)
         if gcs is not None:
             gcs_due = gcs.schedule.due(now_us)
+            if blind:
+                gcs_due = [s for s in gcs_due if s.msg_id not in streams.NEED_ATTITUDE]
             if gcs_due or texts:
                 tel = tel or self._telemetry()
-                gcs.send([*texts, *(stream.encode(tel) for stream in gcs_due)])
+                gcs.send([*gcs.texts(texts), *(stream.encode(tel) for stream in gcs_due)])
         plant.advance(TICK_S)
         self._time_us = now_us + TICK_US
         return endpoint.take_marked()
@@ -494,6 +510,16 @@ class Simulator:
         rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
         sp = setpoint.decode(msg.type_mask, tuple(msg.q), rates, msg.thrust, _thrust_body(msg))
         self._commander = commander.on_setpoint(self._commander, sp, self._time_us * 1e-6)
+
+    def _on_heartbeat(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
+        if msg.type == mavlink.MAV_TYPE_GCS:
+            link.gcs_heard = True
+
+    def _on_manual_control(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
+        if msg.target == self.sysid:
+            self._commander = commander.on_manual_control(self._commander, self._time_us * 1e-6)
+        else:
+            self.counters.foreign += 1
 
     def _on_set_mode(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
         if msg.target_system != self.sysid:
@@ -565,9 +591,9 @@ class Simulator:
             texts = [m for n in notices for m in self._statustext(*n)]
             if texts:
                 for other in self._links:
-                    if other is not link:
+                    if other is not link and other.gcs_heard:
                         other.send(texts)
-            return texts, result
+            return link.texts(texts), result
         return [], Result.UNSUPPORTED
 
     def _request_message(self, msg_id: int) -> tuple[list[mavlink.MAVLink_message], Result]:
@@ -629,7 +655,9 @@ class Simulator:
             if msg.param_index < len(self._params):
                 link.send([self._param_value(msg.param_index)])
             else:
-                link.send(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param ID: {msg.param_index}"))
+                link.send(
+                    link.texts(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param ID: {msg.param_index}"))
+                )
             return
         name = _text(msg.param_id)
         if name == _HASH_PARAM:
@@ -647,7 +675,7 @@ class Simulator:
             return
         index = self._params.index(name)
         if index is None:
-            link.send(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param: {name}"))
+            link.send(link.texts(self._statustext(mavlink.MAV_SEVERITY_INFO, f"[pm] unknown param: {name}")))
             return
         spec = params.SPECS[index]
         value = params.decode_value(msg.param_value, spec.type)
@@ -655,7 +683,7 @@ class Simulator:
         if problem is None and spec.vehicle is not None and self._commander.armed:
             problem = "only while disarmed"
         if problem is not None:
-            text = self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{name}: {problem}")
+            text = link.texts(self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{name}: {problem}"))
             link.send([*text, self._param_value(index)])
             return
         self._params = self._params.with_value(index, value)

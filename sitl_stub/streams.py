@@ -360,6 +360,16 @@ STREAMS: tuple[Stream, ...] = (
 so a client that steps on ATTITUDE_QUATERNION (as the lockstep clock expects) already has the tick's position."""
 
 BY_ID = {s.msg_id: s for s in STREAMS}
+NEED_ATTITUDE = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    }
+)
+"""Streams PX4 does not send before its estimator has an attitude (measured on v1.15 SIH: about 33 s of 35.6)."""
+ATTITUDE_LEAD_S = 2.5
+"""How long before the end of the warm-up the estimator has the attitude and those streams start."""
 FIXED_RATE = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT})
 """Streams SET_MESSAGE_INTERVAL may not change (PX4 answers FAILED for HEARTBEAT)."""
 

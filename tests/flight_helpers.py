@@ -155,6 +155,13 @@ def vehicle_address(gcs: socket.socket) -> tuple[str, int]:
             return address
 
 
+def joystick(gcs: socket.socket, to: tuple[str, int], target_system: int = 1) -> None:
+    """A ground station's centred virtual joystick (MANUAL_CONTROL, throttle mid), which PX4 SITL's manual modes
+    need."""
+    codec = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
+    gcs.sendto(codec.manual_control_encode(target_system, 0, 0, 500, 0, 0).pack(codec), to)
+
+
 def command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int, target_system: int = 1) -> None:
     """DO_SET_MODE (custom mode ``main``.``sub``) from a ground station to ``target_system``'s autopilot."""
     link = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)

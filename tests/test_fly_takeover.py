@@ -18,6 +18,7 @@ from flight_helpers import (
     after_take_over,
     command_mode,
     free_port,
+    joystick,
     offboard_command,
     vehicle_address,
     wait_for_line,
@@ -83,6 +84,8 @@ def test_a_ground_station_taking_the_vehicle_ends_the_flight_for_good(
     try:
         vehicle = vehicle_address(gcs)
         wait_for_line(app.stderr, "'circle' (position)")
+        if mode == "POSCTL":  # a manual mode: PX4 takes it only with a joystick (MANUAL_CONTROL) on the link
+            joystick(gcs, vehicle)
         command_mode(gcs, vehicle, main, sub)
         code, text, summary = _finish(app, stub, tmp_path)
     finally:
@@ -110,9 +113,9 @@ def test_a_px4_failsafe_taking_the_vehicle_is_named_and_obeyed(tmp_path: Path, g
         _stop(stub)
     assert code == 1, text
     assert "the autopilot left OFFBOARD for AUTO.LOITER: control stays with the pilot" in text
-    assert "Failsafe activated" in text  # PX4's own words, from its STATUSTEXT
     event, sent = after_take_over(tmp_path / "flight.mcap")
-    assert any("Failsafe" in t for t in event.fields["statustexts"])
+    # PX4's "Failsafe activated" goes only to links a ground station has been heard on; the app's is not one.
+    assert "Failsafe activated" not in text and event.fields["statustexts"] == []
     assert [m.get_type() for m in sent] == []
     assert summary["completed"] is False and summary["failsafes"] == []  # not the app's own failsafe
 

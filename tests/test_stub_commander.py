@@ -341,8 +341,25 @@ def test_an_injected_failsafe_switches_modes_in_px4s_words(mode):
     assert c.mode is mode and c.armed and notices == ((cm.CRITICAL, cm.FAILSAFE_TEXT),)
     assert c.system_status(1.0) == cm.STATE_CRITICAL and cm.FAILSAFE_TEXT == "Failsafe activated\t"
     assert isinstance(cm.plant_command(c, sample(1.0, -5.0)), PositionCommand)
-    c, result = set_mode(c, Mode.POSCTL, t=1.1, z=-5.0)  # the user takes over
+    c, result = set_mode(cm.on_manual_control(c, 1.1), Mode.POSCTL, t=1.1, z=-5.0)  # the pilot takes over
     assert result is Result.ACCEPTED and c.system_status(1.1) == cm.STATE_ACTIVE
+
+
+def test_manual_modes_need_manual_control_as_on_px4_sitl():
+    """PX4 v1.15 SITL (no RC) takes POSCTL while disarmed but then reports UNINIT with no PREARM_CHECK (measured);
+    armed, it refuses a manual mode until a joystick's MANUAL_CONTROL is fresh (COM_RC_LOSS_T, 0.5 s)."""
+    c, result = set_mode(boot(), Mode.POSCTL, t=5.0)
+    assert result is Result.ACCEPTED and c.mode is Mode.POSCTL
+    assert not c.can_arm(5.0) and c.system_status(5.0) == cm.STATE_UNINIT
+    sticks = cm.on_manual_control(c, 5.0)
+    assert sticks.can_arm(5.4) and sticks.system_status(5.4) == cm.STATE_STANDBY
+    assert not sticks.can_arm(5.5)  # the joystick fell silent
+    flying = run(armed_in_offboard(), 0.0, 1.0, z=-5.0)
+    for mode in (Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED, Mode.MANUAL, Mode.ACRO):
+        refused, result = set_mode(flying, mode, t=1.0, z=-5.0)
+        assert result is Result.TEMPORARILY_REJECTED and refused.mode is Mode.OFFBOARD
+        taken, result = set_mode(cm.on_manual_control(flying, 0.9), mode, t=1.0, z=-5.0)
+        assert result is Result.ACCEPTED and taken.mode is mode
 
 
 def test_no_failsafe_while_disarmed_and_only_hold_return_land():
@@ -405,7 +422,7 @@ def test_land_descends_at_land_speed_low_and_faster_high():
 
 def test_position_and_hold_hold_where_they_were_entered():
     c = armed_in_offboard()
-    c = run(c, 0.0, 0.5, z=-3.0)
+    c = cm.on_manual_control(run(c, 0.0, 0.5, z=-3.0), 0.5)
     for mode in (Mode.POSCTL, Mode.AUTO_LOITER):
         held, result = set_mode(c, mode, t=0.5, z=-3.0)
         assert result is Result.ACCEPTED

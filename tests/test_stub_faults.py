@@ -329,7 +329,7 @@ def test_a_link_without_faults_has_no_fault_channels():
 
 
 async def test_uplink_loss_drops_what_the_client_sends_and_nothing_the_vehicle_sends():
-    async with stub(faults=DuplexFaults(uplink=LinkFaults(loss=0.5)), seed=4) as (sim, client):
+    async with stub(faults=DuplexFaults(uplink=LinkFaults(loss=0.5)), seed=4, ground_station=False) as (sim, client):
         echoes: set[int] = set()
         client.on_datagram = lambda messages: echoes.update(m.seq for m in messages if m.get_type() == "PING")
         for n in range(400):

@@ -97,12 +97,14 @@ async def test_a_ground_station_commands_hold_mid_flight_and_is_answered_on_its_
 async def test_a_failsafe_at_a_simulated_time_switches_to_return_in_px4s_words():
     async with two_links("max", failsafes=[(2.0, Mode.AUTO_RTL)]) as (sim, onboard, gcs):
         pilot = Pilot(onboard)
+        gcs.hello()
         await until(lambda: pilot.t_ms >= 1500, onboard)
         assert sim.commander.mode is Mode.OFFBOARD
-        for client in (onboard, gcs):  # PX4 puts its mavlink_log on every link
-            text, _ = await client.receive(lambda m: m.get_type() == "STATUSTEXT" and m.text == FAILSAFE_TEXT)
-            assert text.severity == mavlink.MAV_SEVERITY_CRITICAL
+        # PX4 puts its mavlink_log on every link a ground station has been heard on, and only there.
+        text, _ = await gcs.receive(lambda m: m.get_type() == "STATUSTEXT" and m.text == FAILSAFE_TEXT)
+        assert text.severity == mavlink.MAV_SEVERITY_CRITICAL
         await until(lambda: pilot.heartbeats and pilot.heartbeats[-1][1].custom_mode != OFFBOARD, onboard)
+        assert pilot.texts == []
         t_ms, hb = pilot.heartbeats[-1]  # stamped with the attitude before it: up to 20 ms early
         assert hb.custom_mode == RTL and hb.system_status == mavlink.MAV_STATE_CRITICAL and 1980 <= t_ms <= 3004
         assert sim.commander.mode is Mode.AUTO_RTL and sim.commander.armed

@@ -36,7 +36,9 @@ Messages = list[mavlink.MAVLink_message]
 
 
 class Client(asyncio.DatagramProtocol):
-    """A ground station on one UDP socket (sysid 255, compid 190), with a queue of received messages."""
+    """A ground station on one UDP socket (sysid 255, compid 190), with a queue of received messages. It says so
+    (:meth:`hello`, a GCS heartbeat) once it has heard the vehicle, as QGroundControl does: PX4 sends STATUSTEXT only
+    to links a ground station has been heard on."""
 
     def __init__(self) -> None:
         self.parser = mavlink.MAVLink(None)
@@ -76,6 +78,9 @@ class Client(asyncio.DatagramProtocol):
         assert self.vehicle is not None, "the vehicle has not been heard yet"
         self.transport.sendto(data, self.vehicle)
 
+    def hello(self) -> None:
+        self.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+
     def command(self, cmd: int, *p: float, target: tuple[int, int] = (1, 1)) -> None:
         p7 = list(p) + [NAN] * (7 - len(p))
         self.send(mavlink.MAVLink_command_long_message(target[0], target[1], cmd, 0, *p7))
@@ -110,12 +115,17 @@ def is_type(name: str) -> Callable[[mavlink.MAVLink_message], bool]:
 
 
 @contextlib.asynccontextmanager
-async def stub(speed: float | str = 10.0, **kwargs) -> AsyncIterator[tuple[Simulator, Client]]:
-    """A simulator sending to a fresh client, and that client once it has heard the vehicle."""
+async def stub(
+    speed: float | str = 10.0, ground_station: bool = True, **kwargs
+) -> AsyncIterator[tuple[Simulator, Client]]:
+    """A simulator sending to a fresh client, and that client once it has heard the vehicle (and, as a
+    ``ground_station``, said hello)."""
     client = await Client.open()
     try:
         async with Simulator(port=client.port, local_port=0, speed=speed, **kwargs) as sim:
             await client.receive(is_type("HEARTBEAT"))
+            if ground_station:
+                client.hello()
             yield sim, client
     finally:
         client.close()
@@ -143,7 +153,7 @@ async def test_heartbeat_goes_out_before_any_traffic_and_says_px4_quadrotor():
 
 
 async def test_locks_onto_the_first_sender_and_answers_from_the_same_socket():
-    async with stub() as (sim, listener):
+    async with stub(ground_station=False) as (sim, listener):
         other = await Client.open()
         try:
             other.vehicle = listener.vehicle
@@ -157,7 +167,7 @@ async def test_locks_onto_the_first_sender_and_answers_from_the_same_socket():
 
 
 async def test_garbage_is_counted_and_ignored():
-    async with stub() as (sim, client):
+    async with stub(ground_station=False) as (sim, client):
         good = mavlink.MAVLink_ping_message(1, 1, 0, 0).pack(client.packer)
         bad_crc = bytearray(good)
         bad_crc[-1] ^= 0xFF
@@ -391,6 +401,7 @@ class Pilot:
         self.armed = False
         self.positions: list[tuple[int, tuple[float, ...]]] = []
         self.heartbeats: list[tuple[int, mavlink.MAVLink_message]] = []
+        self.texts: list[str] = []
         self.last_proof_ms = 0
         client.on_datagram = self.step
 
@@ -405,6 +416,8 @@ class Pilot:
                 self.positions.append((m.time_boot_ms, (m.x, m.y, m.z, m.vx, m.vy, m.vz)))
             elif kind == mavlink.MAVLINK_MSG_ID_HEARTBEAT and att is None:
                 self.heartbeats.append((self.t_ms, m))
+            elif kind == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
+                self.texts.append(m.text)
         if att is None:
             return
         self.t_ms = att.time_boot_ms

@@ -477,7 +477,10 @@ async def test_sitl_stub_is_found_streams_paired_telemetry_and_answers_commands(
 
         await vehicle.set_mode("OFFBOARD")  # accepted while disarmed, even without setpoints
         await vehicle.wait_mode("OFFBOARD", 3)
-        with pytest.raises(CommandRefused, match=r"^arm: TEMPORARILY_REJECTED \(Arming denied: No offboard signal\)$"):
+        # An onboard link hears no STATUSTEXT (PX4 sends them only where a ground station is): the refusal's words
+        # are the app's own.
+        refusal = r"^arm: TEMPORARILY_REJECTED \(the autopilot cannot do it in its current state\)$"
+        with pytest.raises(CommandRefused, match=refusal):
             await vehicle.arm()
         await vehicle.hold()
         await vehicle.wait_armable(3)

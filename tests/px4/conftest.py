@@ -7,26 +7,11 @@ fails when the tier was skipped (``.ci/run``).
 
 from __future__ import annotations
 
-import os
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
-# The flight tests' shared helpers live one folder up.
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from px4_sitl import (
-    ENV_VAR,
-    SKIP_REASON,
-    SOUND_ESTIMATE_PARAMS,
-    TIER_SPEED,
-    Px4,
-    Runtime,
-    RuntimeNotFound,
-    find_runtime,
-    running_px4,
-)
+from px4_sitl import SOUND_ESTIMATE_PARAMS, TIER_SPEED, Px4, Runtime, running_px4
 
 # (test, figure, value) rows for the end-of-run report
 REPORT: list[tuple[str, str, str]] = []
@@ -37,17 +22,6 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if here in Path(item.fspath).parents:
             item.add_marker(pytest.mark.px4)
-
-
-@pytest.fixture(scope="session")
-def px4_runtime() -> Runtime:
-    spec = os.environ.get(ENV_VAR)
-    if not spec:
-        pytest.skip(SKIP_REASON)
-    try:
-        return find_runtime(spec)
-    except RuntimeNotFound as exc:
-        pytest.fail(str(exc))
 
 
 @pytest.fixture

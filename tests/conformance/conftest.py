@@ -1,0 +1,82 @@
+"""The conformance suite: each test is written once against a backend and runs on ``stub`` (``sitl_stub`` with
+PX4's warm-up) and on ``px4`` (the runtime ``OFFBOARD_PX4_SITL`` names, with PX4's stock parameters).
+
+The expectations are PX4 v1.15 SIH's behaviour as a MAVLink client sees it on the onboard link; where PX4 varies
+from run to run the test says by how much. Both backends run at :data:`SPEED` times real time, and every figure is
+read from the vehicle's own timestamps, so the speed and the machine's load change how long the suite takes, not
+what it measures. Each module boots one vehicle per backend (module scope), scripts one session on it in a fixture,
+and its tests assert on what the session saw.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from client import Client
+from px4_sitl import Runtime, free_instance, running_px4
+
+SPEED = 2.0
+BACKENDS = ["stub", pytest.param("px4", marks=pytest.mark.px4)]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@dataclass
+class Backend:
+    name: str
+    instance: int
+    client: Client
+
+    @property
+    def system_id(self) -> int:
+        return self.instance + 1
+
+
+@contextlib.contextmanager
+def _stub(instance: int) -> Iterator[None]:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sitl_stub", "--instance", str(instance), "--speed", f"{SPEED:g}", "--warmup", "px4",
+         "--gcs-port", "0", "--parent-pid", str(os.getpid())],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        yield
+    finally:
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+            try:
+                process.wait(10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+
+@contextlib.contextmanager
+def booted(name: str, runtime: Runtime | None, folder: Path) -> Iterator[Backend]:
+    """A freshly started backend on the first free instance and a client connected to its onboard link; both
+    stopped (the vehicle by its PID) on exit."""
+    instance = free_instance()
+    vehicle = _stub(instance) if runtime is None else running_px4(runtime, folder, instance=instance, speed=SPEED)
+    with vehicle:
+        client = Client(14540 + instance, instance + 1)
+        try:
+            client.connect(wall_s=60.0)
+            yield Backend(name, instance, client)
+        finally:
+            client.close()
+
+
+@pytest.fixture(scope="module", params=BACKENDS)
+def backend(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
+    runtime = request.getfixturevalue("px4_runtime") if request.param == "px4" else None
+    with booted(request.param, runtime, tmp_path_factory.mktemp(request.param)) as b:
+        yield b

@@ -1,0 +1,204 @@
+"""On the ground: identity, health through boot, the onboard link's streams and their control, command answers, the
+parameter protocol and the modes a disarmed vehicle accepts. One scripted session per backend (``ground``); the
+expectations are PX4 v1.15 SIH's, measured (docs/fidelity.md has the table)."""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import pytest
+from client import Message, NotSeen, Received, rates
+from conftest import Backend
+from pymavlink.dialects.v20 import common as mavlink
+
+LOITER = 4 << 16 | 3 << 24  # PX4 custom_mode: main mode AUTO, sub mode LOITER (Hold), what PX4 boots in
+POSCTL, OFFBOARD = 3 << 16, 6 << 16
+TAKEOFF, LAND = 4 << 16 | 2 << 24, 4 << 16 | 6 << 24
+UNINIT, STANDBY = mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_STANDBY
+PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+MAV_CMD_USER_1 = 31000  # nobody's command: PX4's commander answers UNSUPPORTED
+
+# Rates (Hz, vehicle time) on the onboard link with no requests; ±20 %.
+STREAMS_AT_BOOT = {
+    "HEARTBEAT": 1, "HIGHRES_IMU": 50, "LOCAL_POSITION_NED": 30, "ODOMETRY": 30, "ALTITUDE": 10, "ATTITUDE_TARGET": 10,
+    "VFR_HUD": 10, "TIMESYNC": 10, "SYS_STATUS": 5, "EXTENDED_SYS_STATE": 5, "SYSTEM_TIME": 1,
+}  # fmt: skip
+STREAMS_ONCE_READY = {**STREAMS_AT_BOOT, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50}
+NOT_BEFORE_THE_ATTITUDE_IS_KNOWN = ("ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT")
+READY_S = (30.0, 45.0)  # PX4 v1.15 SIH with stock parameters: 35.6 and 35.6 s of vehicle time in two runs
+
+
+@dataclass
+class Ground:
+    first_heartbeat: Message
+    version: list[Message] = field(default_factory=list)  # AUTOPILOT_VERSION seen before REQUEST_MESSAGE's ack
+    acks: dict[str, Message] = field(default_factory=dict)
+    texts: dict[str, list[str]] = field(default_factory=dict)  # STATUSTEXT seen while waiting for each ack
+    home_before_ack: bool = False
+    boot: list[Received] = field(default_factory=list)
+    params: dict[str, Message | None] = field(default_factory=dict)
+    ready_t: float = 0.0
+    ready_status: Message | None = None
+    ready: list[Received] = field(default_factory=list)
+    interval_rates: dict[int, float] = field(default_factory=dict)
+    reported_interval: Message | None = None
+    modes: dict[str, tuple[int, int, int, int]] = field(default_factory=dict)  # result, base, custom, status
+
+
+def _command(g: Ground, b: Backend, name: str, command: int, *params: float, linger_s: float = 0.0) -> list[Received]:
+    """Send a command; keep its ack and the STATUSTEXTs before it and ``linger_s`` of vehicle time after it."""
+    b.client.command(command, *params)
+    g.acks[name], seen = b.client.ack(command)
+    after = b.client.collect(linger_s) if linger_s else []
+    g.texts[name] = [r.msg.text for r in seen + after if r.msg.get_type() == "STATUSTEXT"]
+    return seen
+
+
+def _param(b: Backend, name: str) -> Message | None:
+    c = b.client
+    c.send(c.codec.param_request_read_encode(b.system_id, 1, name.encode(), -1))
+    try:
+        return c.wait("PARAM_VALUE", 3.0, lambda m: m.param_id == name).msg
+    except NotSeen:
+        return None
+
+
+def _heartbeat_after(b: Backend) -> Message:
+    """The second heartbeat from now: the first may have been built before the change."""
+    b.client.wait("HEARTBEAT")
+    return b.client.wait("HEARTBEAT").msg
+
+
+@pytest.fixture(scope="module")
+def ground(backend: Backend) -> Ground:
+    c = backend.client
+    g = Ground(first_heartbeat=c.wait("HEARTBEAT").msg)
+    seen = _command(g, backend, "request version", mavlink.MAV_CMD_REQUEST_MESSAGE, 148)
+    g.version = [r.msg for r in seen if r.msg.get_type() == "AUTOPILOT_VERSION"]
+    g.boot = c.collect(5.0)
+    _command(g, backend, "arm before ready", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
+    _command(g, backend, "unsupported", MAV_CMD_USER_1)
+    _command(g, backend, "interval of HEARTBEAT", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 50_000)
+    _command(g, backend, "interval of an unknown id", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 12345, 50_000)
+    seen = _command(g, backend, "request home", mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+    g.home_before_ack = any(r.msg.get_type() == "HOME_POSITION" for r in seen)
+    for name in ("MAV_SYS_ID", "COM_OF_LOSS_T", "COM_DISARM_PRFLT", "NO_SUCH_PARAM"):
+        g.params[name] = _param(backend, name)
+    # A ground station (a GCS heartbeat on this link) is told why arming is refused.
+    c.heartbeat_type = mavlink.MAV_TYPE_GCS
+    c.heartbeat()
+    c.collect(1.5)
+    _command(g, backend, "arm before ready, as a ground station", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
+    ready = c.wait("SYS_STATUS", 120.0, lambda m: m.onboard_control_sensors_health & PREARM)
+    g.ready_t, g.ready_status = ready.t, ready.msg
+    g.ready = c.collect(4.0)
+    for interval_us in (50_000, -1, 0):
+        _command(g, backend, f"interval {interval_us}", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, interval_us)
+        g.interval_rates[interval_us] = rates(c.collect(3.0)).get("ATTITUDE", 0.0)
+    c.command(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, 30)
+    g.reported_interval = c.wait("MESSAGE_INTERVAL").msg
+    for name, main, sub in (("offboard", 6, 0), ("posctl", 3, 0), ("takeoff", 4, 2), ("land", 4, 6), ("hold", 4, 3)):
+        _command(g, backend, name, mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub)
+        hb = _heartbeat_after(backend)
+        g.modes[name] = (g.acks[name].result, hb.base_mode, hb.custom_mode, hb.system_status)
+    return g
+
+
+def _within(measured: dict[str, float], expected: dict[str, float], tolerance: float = 0.2) -> dict[str, float]:
+    """The streams whose rate is off by more than ``tolerance`` (missing ones at 0)."""
+    return {k: measured.get(k, 0.0) for k, hz in expected.items() if abs(measured.get(k, 0.0) - hz) > tolerance * hz}
+
+
+def test_heartbeat_identity_at_boot(ground: Ground, backend: Backend):
+    hb = ground.first_heartbeat
+    assert (hb.get_srcSystem(), hb.get_srcComponent()) == (backend.system_id, 1)
+    assert (hb.type, hb.autopilot, hb.mavlink_version) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 3)
+    assert (hb.base_mode, hb.custom_mode, hb.system_status) == (29, LOITER, UNINIT)
+
+
+def test_autopilot_version_comes_before_its_ack(ground: Ground):
+    assert ground.acks["request version"].result == mavlink.MAV_RESULT_ACCEPTED
+    (version,) = ground.version
+    assert version.flight_sw_version >> 16 == 0x010F  # v1.15
+    needed = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+              | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)  # fmt: skip
+    assert version.capabilities & needed == needed
+    assert version.capabilities & ~0xE8FF == 0  # nothing PX4 v1.15 SITL does not claim (it sends 0xE8FF)
+
+
+def test_streams_at_boot_and_none_of_the_attitude_before_the_estimator_has_it(ground: Ground):
+    measured = rates(ground.boot)
+    assert _within(measured, STREAMS_AT_BOOT) == {}
+    assert [k for k in NOT_BEFORE_THE_ATTITUDE_IS_KNOWN if k in measured] == []
+
+
+def test_sys_status_before_and_after_ready(ground: Ground):
+    before = [r.msg for r in ground.boot if r.msg.get_type() == "SYS_STATUS"][-1]
+    bits = (before.onboard_control_sensors_present, before.onboard_control_sensors_enabled,
+            before.onboard_control_sensors_health)  # fmt: skip
+    assert tuple(map(hex, bits)) == ("0x220000d", "0x221000d", "0x2220803f")  # no GPS yet, PREARM_CHECK clear
+    after = ground.ready_status
+    bits = (after.onboard_control_sensors_present, after.onboard_control_sensors_enabled,
+            after.onboard_control_sensors_health)  # fmt: skip
+    assert tuple(map(hex, bits)) == ("0x220002d", "0x221002d", "0x3220803f")
+    assert (before.voltage_battery, before.battery_remaining) == (16200, 100)
+
+
+def test_ready_after_the_estimator_warm_up(ground: Ground):
+    assert READY_S[0] <= ground.ready_t <= READY_S[1]
+    hb = [r.msg for r in ground.ready if r.msg.get_type() == "HEARTBEAT"][-1]
+    assert (hb.base_mode, hb.custom_mode, hb.system_status) == (29, LOITER, STANDBY)
+    landed = [r.msg.landed_state for r in ground.ready if r.msg.get_type() == "EXTENDED_SYS_STATE"]
+    assert set(landed) == {mavlink.MAV_LANDED_STATE_ON_GROUND}
+
+
+def test_streams_once_ready(ground: Ground):
+    assert _within(rates(ground.ready), STREAMS_ONCE_READY) == {}
+
+
+def test_arming_before_ready_is_refused_and_said_only_to_a_ground_station(ground: Ground):
+    assert ground.acks["arm before ready"].result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert ground.texts["arm before ready"] == []  # an onboard peer (no GCS heartbeat) gets no STATUSTEXT
+    assert ground.acks["arm before ready, as a ground station"].result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "".join(ground.texts["arm before ready, as a ground station"]) == (
+        "Arming denied: Resolve system health failures first\t"
+    )
+
+
+def test_command_answers(ground: Ground):
+    assert ground.acks["unsupported"].result == mavlink.MAV_RESULT_UNSUPPORTED
+    assert ground.acks["interval of HEARTBEAT"].result == mavlink.MAV_RESULT_FAILED
+    assert ground.acks["interval of an unknown id"].result == mavlink.MAV_RESULT_FAILED
+    assert ground.acks["request home"].result == mavlink.MAV_RESULT_ACCEPTED and ground.home_before_ack
+    ack = ground.acks["unsupported"]
+    assert (ack.target_system, ack.target_component) == (255, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
+
+
+def test_set_message_interval_sets_stops_and_restores_a_stream(ground: Ground):
+    assert all(ground.acks[f"interval {i}"].result == mavlink.MAV_RESULT_ACCEPTED for i in (50_000, -1, 0))
+    assert ground.interval_rates[50_000] == pytest.approx(20.0, rel=0.2)
+    assert ground.interval_rates[-1] == 0.0
+    assert ground.interval_rates[0] == pytest.approx(100.0, rel=0.2)
+    assert ground.reported_interval.interval_us == 10_000
+
+
+def test_parameters(ground: Ground, backend: Backend):
+    sys_id = ground.params["MAV_SYS_ID"]
+    assert sys_id is not None and sys_id.param_type == mavlink.MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", sys_id.param_value))[0] == backend.system_id  # bytewise encoding
+    for name, value in (("COM_OF_LOSS_T", 1.0), ("COM_DISARM_PRFLT", 10.0)):
+        p = ground.params[name]
+        assert p is not None and (p.param_type, p.param_value) == (mavlink.MAV_PARAM_TYPE_REAL32, value)
+        assert 0 <= p.param_index < p.param_count
+    assert ground.params["NO_SUCH_PARAM"] is None  # PX4 does not answer a name it does not have
+
+
+def test_modes_a_disarmed_vehicle_takes(ground: Ground):
+    assert ground.modes == {
+        "offboard": (0, 1, OFFBOARD, UNINIT),  # accepted, but not armable without a setpoint stream
+        "posctl": (0, 81, POSCTL, UNINIT),  # accepted, but not armable without manual control
+        "takeoff": (0, 29, TAKEOFF, STANDBY),
+        "land": (0, 29, LAND, UNINIT),
+        "hold": (0, 29, LOITER, STANDBY),
+    }
