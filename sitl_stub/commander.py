@@ -215,6 +215,8 @@ class Settings:
     land_speed: float = 0.7  # MPC_LAND_SPEED, m/s
     land_alt1: float = 10.0  # MPC_LAND_ALT1, m: above it, descend at MPC_Z_VEL_MAX_DN
     land_alt2: float = 5.0  # MPC_LAND_ALT2, m: below it, descend at MPC_LAND_SPEED
+    land_alt3: float = 1.0  # MPC_LAND_ALT3, m: below it, crawl at MPC_LAND_CRWL
+    land_crawl: float = 0.3  # MPC_LAND_CRWL, m/s
     descent_speed_max: float = 1.5  # MPC_Z_VEL_MAX_DN, m/s
     cruise_speed: float = 5.0  # MPC_XY_CRUISE, m/s
     rtl_return_altitude: float = 60.0  # RTL_RETURN_ALT, m above home
@@ -697,9 +699,13 @@ def plant_command(c: Commander, sample: Sample) -> Command:
 
 
 def _descent_speed(c: Commander, sample: Sample) -> float:
-    """PX4 land speed: MPC_LAND_SPEED below MPC_LAND_ALT2, MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, linear between."""
+    """PX4 land speed: MPC_LAND_CRWL below MPC_LAND_ALT3 (SIH has a distance sensor; measured on v1.15: 0.7 m/s,
+    then 0.3 m/s for the last metre), MPC_LAND_SPEED below MPC_LAND_ALT2, MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1,
+    linear between."""
     s = c.settings
     height = c.home[2] - sample.position[2]
+    if height <= s.land_alt3:
+        return min(s.land_crawl, s.land_speed)
     if height <= s.land_alt2 or s.land_alt1 <= s.land_alt2:
         return s.land_speed
     if height >= s.land_alt1:

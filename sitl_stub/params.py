@@ -90,6 +90,8 @@ SPECS: tuple[ParamSpec, ...] = (
     _real("MIS_TAKEOFF_ALT", setting="takeoff_altitude"),
     _real("MPC_LAND_ALT1", setting="land_alt1"),
     _real("MPC_LAND_ALT2", setting="land_alt2"),
+    _real("MPC_LAND_ALT3", setting="land_alt3"),
+    _real("MPC_LAND_CRWL", setting="land_crawl"),
     _real("MPC_LAND_SPEED", setting="land_speed", vehicle="position.land_speed"),
     _real("MPC_THR_HOVER", setting="manual_thrust"),
     _real("MPC_THR_MAX", vehicle="position.thrust_max"),

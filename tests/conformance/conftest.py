@@ -75,6 +75,20 @@ def booted(name: str, runtime: Runtime | None, folder: Path) -> Iterator[Backend
             client.close()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "xfail_on_stub(reason): a difference from PX4 the stub keeps (docs/fidelity.md), strict xfail"
+    )
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """A known difference fails on the stub as expected, and fails the run the day it passes (strict)."""
+    for item in items:
+        marker = item.get_closest_marker("xfail_on_stub")
+        if marker is not None and "[stub]" in item.nodeid:
+            item.add_marker(pytest.mark.xfail(reason=marker.kwargs["reason"], strict=True))
+
+
 @pytest.fixture(scope="module", params=BACKENDS)
 def backend(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
     runtime = request.getfixturevalue("px4_runtime") if request.param == "px4" else None

@@ -1,0 +1,278 @@
+"""In the air: auto-disarm, offboard entry, take-off detection, hover thrust, attitude and body-rate step responses,
+offboard loss and AUTO.LAND, flown by a small altitude-hold pilot that answers every ATTITUDE_QUATERNION (so the
+same script flies the same flight at any wall-clock pace). One session per backend (``flight``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from statistics import fmean, median
+
+import pytest
+from client import Client, Message
+from conftest import Backend
+from pymavlink.dialects.v20 import common as mavlink
+
+PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+OFFBOARD, POSCTL, LAND = 6 << 16, 3 << 16, 4 << 16 | 6 << 24
+IGNORE_RATES = 7
+IGNORE_ATTITUDE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+ALTITUDE = 2.0  # m above the arming point
+ROLL_STEP = 0.2  # rad
+RATE_STEP = 1.0  # rad/s
+RATE_PULSE = 0.4  # s: the step, then as long the other way, back to level
+# The script, in vehicle seconds after arming in OFFBOARD.
+HOVER_FROM, ROLL_AT, RATE_AT, STOP_AT = 8.0, 14.0, 17.5, 20.0
+
+
+@dataclass
+class Trace:
+    t: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+
+    def add(self, t: float, v: float) -> None:
+        self.t.append(t)
+        self.v.append(v)
+
+    def between(self, t0: float, t1: float) -> list[tuple[float, float]]:
+        return [(t, v) for t, v in zip(self.t, self.v, strict=True) if t0 <= t < t1]
+
+
+@dataclass
+class Flight:
+    auto_disarm_s: float = math.nan
+    offboard_ack: int = -1
+    offboard_heartbeat: tuple[int, int] = (0, 0)
+    arm_ack: int = -1
+    takeoff_s: float = math.nan  # arm -> EXTENDED_SYS_STATE IN_AIR
+    thrust: Trace = field(default_factory=Trace)
+    z: Trace = field(default_factory=Trace)
+    vz: Trace = field(default_factory=Trace)
+    roll: Trace = field(default_factory=Trace)
+    rollspeed: Trace = field(default_factory=Trace)
+    t0: float = 0.0  # vehicle time of arming in OFFBOARD
+    loss_bracket: tuple[float, float] = (math.nan, math.nan)  # last setpoint -> (last OFFBOARD, first other) beat
+    loss_heartbeat: tuple[int, int] = (0, 0)
+    land_ack: int = -1
+    landing: Trace = field(default_factory=Trace)  # vz while LANDING
+    touchdown_t: float = math.nan
+    touchdown_to_landed_s: float = math.nan
+    landed_to_disarmed_s: float = math.nan
+
+
+class Pilot:
+    """Altitude hold with PID on LOCAL_POSITION_NED, one SET_ATTITUDE_TARGET per ATTITUDE_QUATERNION."""
+
+    def __init__(self, c: Client, system_id: int) -> None:
+        self.c, self.system_id = c, system_id
+        self.z = self.vz = math.nan
+        self.z_ref = math.nan
+        self.integral = 0.0
+        self.landed_state = 0
+        self.mode = 0
+        self.armed = False
+        self.heartbeat_t = 0.0
+
+    def see(self, m: Message, t: float) -> None:
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            self.z, self.vz = m.z, m.vz
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = m.landed_state
+        elif kind == "HEARTBEAT" and m.get_srcComponent() == 1:
+            self.mode, self.armed, self.heartbeat_t = m.custom_mode, bool(m.base_mode & 128), t
+
+    def thrust(self, dt: float, tilt: float = 0.0) -> float:
+        if math.isnan(self.z_ref):
+            return 0.3
+        error = self.z - self.z_ref
+        self.integral = min(0.2, max(-0.2, self.integral + 0.05 * error * dt))
+        u = 0.49 + 0.15 * error + 0.12 * self.vz + self.integral
+        return min(0.9, max(0.1, u / max(0.5, math.cos(tilt))))
+
+    def send(self, thrust: float, roll: float = 0.0, rates: tuple[float, float, float] | None = None) -> None:
+        q = [math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0]
+        mask, body = (IGNORE_ATTITUDE, rates) if rates is not None else (IGNORE_RATES, (0.0, 0.0, 0.0))
+        self.c.send(self.c.codec.set_attitude_target_encode(0, self.system_id, 1, mask, q, *body, thrust))
+
+
+@pytest.fixture(scope="module")
+def flight(backend: Backend) -> Flight:
+    c, f = backend.client, Flight()
+    pilot = Pilot(c, backend.system_id)
+    c.wait("SYS_STATUS", 120.0, lambda m: m.onboard_control_sensors_health & PREARM)
+    c.collect(1.0)
+    # Armed on the ground in Hold and left alone: PX4 disarms it (COM_DISARM_PRFLT).
+    assert c.ask(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    armed_at = c.t
+    f.auto_disarm_s = c.wait("HEARTBEAT", 60.0, lambda m: not m.base_mode & 128).t - armed_at
+    c.collect(1.0)
+
+    # OFFBOARD needs the setpoint stream first; then arm and fly the script.
+    stage = "stream"
+    started = c.t
+    last_t = c.t
+    f.t0 = math.inf
+    while True:
+        for r in c.read():
+            m, t = r.msg, r.t
+            pilot.see(m, t)
+            kind = m.get_type()
+            if kind == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE and f.offboard_ack < 0:
+                f.offboard_ack = m.result
+            elif kind == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and f.arm_ack < 0:
+                f.arm_ack, f.t0 = m.result, t
+            elif kind == "HEARTBEAT" and m.custom_mode == OFFBOARD and f.offboard_heartbeat == (0, 0):
+                f.offboard_heartbeat = (m.base_mode, m.custom_mode)
+            elif kind == "EXTENDED_SYS_STATE" and m.landed_state == 2 and math.isnan(f.takeoff_s) and f.t0 < t:
+                f.takeoff_s = t - f.t0
+            elif kind == "ATTITUDE":
+                f.roll.add(t - f.t0, m.roll)
+                f.rollspeed.add(t - f.t0, m.rollspeed)
+            elif kind == "LOCAL_POSITION_NED" and f.t0 < t:
+                f.z.add(t - f.t0, m.z)
+                f.vz.add(t - f.t0, m.vz)
+            if kind != "ATTITUDE_QUATERNION":
+                continue
+            dt, last_t = t - last_t, t
+            if stage == "stream" and t - started >= 0.5:
+                c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+                stage = "mode"
+            elif stage == "mode" and pilot.mode == OFFBOARD:
+                pilot.z_ref = pilot.z - ALTITUDE
+                c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                stage = "fly"
+            elapsed = t - f.t0
+            if elapsed >= STOP_AT:
+                break
+            roll, rates = 0.0, None
+            if ROLL_AT <= elapsed < ROLL_AT + 1.5:
+                roll = ROLL_STEP
+            elif RATE_AT <= elapsed < RATE_AT + RATE_PULSE:
+                rates = (RATE_STEP, 0.0, 0.0)
+            elif RATE_AT + RATE_PULSE <= elapsed < RATE_AT + 2 * RATE_PULSE:
+                rates = (-RATE_STEP, 0.0, 0.0)
+            thrust = pilot.thrust(dt, roll) if stage == "fly" or stage == "mode" else 0.3
+            if stage == "fly" and elapsed < 0.0:
+                thrust = 0.3
+            pilot.send(thrust, roll, rates)
+            if f.t0 <= t:
+                f.thrust.add(elapsed, thrust)
+        else:
+            continue
+        break
+
+    # Setpoints stop: PX4 leaves OFFBOARD for its COM_OBL_RC_ACT fallback (Position).
+    stopped = c.t
+    in_offboard = stopped
+    while True:
+        r = c.wait("HEARTBEAT", 30.0)
+        if r.msg.custom_mode == OFFBOARD:
+            in_offboard = r.t
+            continue
+        f.loss_bracket = (in_offboard - stopped, r.t - stopped)
+        f.loss_heartbeat = (r.msg.base_mode, r.msg.custom_mode)
+        break
+
+    f.land_ack = c.ask(mavlink.MAV_CMD_NAV_LAND).result
+    landed_at = touchdown = math.nan
+    while True:
+        for r in c.read():
+            m, t = r.msg, r.t
+            pilot.see(m, t)
+            if m.get_type() == "LOCAL_POSITION_NED" and pilot.landed_state == mavlink.MAV_LANDED_STATE_LANDING:
+                f.landing.add(t, m.vz)
+                if abs(m.vz) < 0.15 and math.isnan(touchdown) and len(f.landing.t) > 30:
+                    touchdown = t
+                elif abs(m.vz) >= 0.15:
+                    touchdown = math.nan
+            if m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 1 and math.isnan(landed_at):
+                landed_at = t
+                f.touchdown_to_landed_s, f.touchdown_t = t - touchdown, touchdown
+            if m.get_type() == "HEARTBEAT" and not m.base_mode & 128 and not math.isnan(landed_at):
+                f.landed_to_disarmed_s = t - landed_at
+                return f
+
+
+def test_auto_disarm_after_arming_without_take_off(flight: Flight):
+    assert 10.0 <= flight.auto_disarm_s <= 12.0  # COM_DISARM_PRFLT 10 s; PX4 measured 10.99
+
+
+def test_offboard_is_entered_with_a_setpoint_stream_and_armed(flight: Flight):
+    assert (flight.offboard_ack, flight.arm_ack) == (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_ACCEPTED)
+    assert flight.offboard_heartbeat == (1 | 16, OFFBOARD)  # disarmed, attitude-controlled OFFBOARD
+
+
+def test_take_off_is_detected_promptly(flight: Flight):
+    assert 0.0 < flight.takeoff_s < 1.0  # PX4 0.17 s with 0.3 -> PID thrust
+
+
+def test_hover_thrust(flight: Flight, record_property):
+    held = flight.thrust.between(HOVER_FROM, ROLL_AT)
+    hover = fmean(v for _, v in held)
+    record_property("hover_thrust", hover)
+    print(f"hover thrust {hover:.4f}")
+    assert hover == pytest.approx(0.49, abs=0.02)
+
+
+def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[float, float]:
+    """(10-90 % rise time s, overshoot fraction) of ``trace`` stepping to ``target`` at ``t0``."""
+    samples = trace.between(t0, t1)
+    start = samples[0][1]
+    span = target - start
+    t10 = next(t for t, v in samples if (v - start) / span >= 0.1)
+    t90 = next(t for t, v in samples if (v - start) / span >= 0.9)
+    peak = max((v - start) / span for _, v in samples)
+    return t90 - t10, max(0.0, peak - 1.0)
+
+
+def test_attitude_step_response(flight: Flight, record_property):
+    rise, overshoot = _step_response(flight.roll, ROLL_AT, ROLL_AT + 1.5, ROLL_STEP)
+    print(f"roll step: rise {rise:.3f} s, overshoot {overshoot:.3f}")
+    record_property("roll_rise_s", rise)
+    assert rise == pytest.approx(PX4_ROLL_RISE_S, rel=0.2)  # PX4 0.16-0.18 s
+    assert overshoot <= PX4_ROLL_OVERSHOOT + 0.05
+
+
+def test_rate_step_response(flight: Flight, record_property):
+    rise, overshoot = _step_response(flight.rollspeed, RATE_AT, RATE_AT + RATE_PULSE, RATE_STEP)
+    print(f"rate step: rise {rise:.3f} s, overshoot {overshoot:.3f}")
+    record_property("rollrate_rise_s", rise)
+    assert PX4_RATE_RISE_S[0] * 0.8 <= rise <= PX4_RATE_RISE_S[1] * 1.2
+    assert overshoot <= PX4_RATE_OVERSHOOT + 0.1
+
+
+@pytest.mark.xfail_on_stub(reason="docs/fidelity.md: PX4 applies a switch to body rates within OFFBOARD ~0.15 s late")
+def test_a_switch_to_body_rates_acts_as_late_as_on_px4(flight: Flight):
+    onset = next(t for t, v in flight.rollspeed.between(RATE_AT, RATE_AT + RATE_PULSE) if v >= 0.3 * RATE_STEP)
+    onset -= RATE_AT
+    print(f"rate onset {onset:.3f} s")
+    assert PX4_RATE_ONSET_S[0] * 0.8 <= onset <= PX4_RATE_ONSET_S[1] * 1.2
+
+
+def test_offboard_loss_falls_back_to_position_after_one_and_a_half_seconds(flight: Flight):
+    last_in, first_out = flight.loss_bracket
+    print(f"offboard loss bracket {last_in:.2f} .. {first_out:.2f}")
+    assert last_in < 1.49 + 0.1 and first_out > 1.49 - 0.1  # PX4 v1.15 SITL: 1.49 s (heartbeats are 1 s apart)
+    assert flight.loss_heartbeat == (209, POSCTL)  # armed, manual-flagged Position mode
+
+
+def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarms(flight: Flight):
+    assert flight.land_ack == mavlink.MAV_RESULT_ACCEPTED
+    start = flight.landing.t[0]
+    fast = median(v for _, v in flight.landing.between(start + 0.5, start + 2.0))
+    crawl = median(v for _, v in flight.landing.between(flight.touchdown_t - 1.5, flight.touchdown_t - 0.3))
+    print(f"land: {fast:.2f} then {crawl:.2f} m/s, touchdown -> landed {flight.touchdown_to_landed_s:.2f} s, "
+          f"landed -> disarmed {flight.landed_to_disarmed_s:.2f} s")  # fmt: skip
+    assert fast == pytest.approx(0.7, rel=0.15)  # MPC_LAND_SPEED
+    assert crawl == pytest.approx(0.3, rel=0.25)  # MPC_LAND_CRWL below MPC_LAND_ALT3 (1 m)
+    assert 0.1 <= flight.touchdown_to_landed_s <= 2.5  # PX4: 0.49 and 2.0 s in two runs
+    assert 2.0 <= flight.landed_to_disarmed_s <= 3.1  # COM_DISARM_LAND 2 s, seen on 1 Hz heartbeats
+
+
+# PX4 v1.15 SIH at 2x, measured with this script in three runs: roll step 0.2 rad rise 0.16-0.18 s (10-90 %),
+# overshoot 0.09-0.11; body-rate step 1 rad/s rise 0.11-0.30 s, overshoot up to 0.10, acting 0.10-0.25 s after the
+# switch from attitude setpoints (the spread is PX4's own: its rate response arrives with its control-mode switch).
+PX4_ROLL_RISE_S, PX4_ROLL_OVERSHOOT = 0.17, 0.11
+PX4_RATE_RISE_S, PX4_RATE_OVERSHOOT = (0.11, 0.30), 0.1
+PX4_RATE_ONSET_S = (0.10, 0.25)
