@@ -27,6 +27,11 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+IDLE_SPEED = "5"
+"""With ``speed="max"``: the simulator's pace while the app is not stepping it (waiting for the pre-arm checks and
+the settled estimate, watching AUTO.LAND), in multiples of real time. The app keeps to the vehicle's clock, so the
+flight is the same; its waits take a fifth of the wall time."""
+
 _READY = re.compile(rb"^sitl-stub: udp (\S+):(\d+) -> \S+ gcs (?:\S+:(\d+) -> \S+|off) sysid (\d+)")
 START_TIMEOUT_S = 20.0
 
@@ -51,6 +56,8 @@ class BuiltinSimulator:
     ) -> None:
         self.args = ["--port", str(port), "--local-port", "0", "--speed", speed, "--seed", str(seed)]
         self.args += ["--parent-pid", str(os.getpid())]
+        if speed == "max":
+            self.args += ["--idle-speed", IDLE_SPEED]
         if vehicle is not None:
             self.args += ["--vehicle", str(vehicle)]
         if instance is not None:

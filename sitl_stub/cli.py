@@ -1,8 +1,9 @@
 """``sitl-stub``: run the simulator on UDP until Ctrl-C or SIGTERM.
 
     sitl-stub [--instance N] [--port 14540+N] [--local-port 14580+N] [--gcs-port 14550] [--gcs-local-port 18570+N]
-              [--speed 1|max|FACTOR] [--vehicle FILE] [--seed N] [--warmup S|px4] [--failsafe-at T:hold|rtl|land]
-              [--estimator] [--signing-key HEX | --signing-key-file FILE] [--parent-pid PID]
+              [--speed 1|max|FACTOR] [--idle-speed FACTOR] [--vehicle FILE] [--seed N] [--warmup S|px4]
+              [--failsafe-at T:hold|rtl|land] [--estimator] [--signing-key HEX | --signing-key-file FILE]
+              [--parent-pid PID]
               [--loss P] [--latency MS] [--jitter MS] [--duplicate P] [--reorder P] [--corrupt P]
 
 Like PX4 SITL's ``px4 -i N``: MAV_SYS_ID N + 1, the offboard link from UDP 14580+N to 127.0.0.1:14540+N, and the
@@ -34,6 +35,7 @@ import asyncio
 import contextlib
 import ctypes
 import dataclasses
+import math
 import os
 import signal
 import sys
@@ -110,6 +112,16 @@ def _speed(text: str) -> float | str:
     return "max" if text.strip().lower() == "max" else float(text)
 
 
+def _factor(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
 def _seconds(text: str, what: str) -> float:
     try:
         value = float(text)
@@ -179,6 +191,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--speed", type=_speed, default=1.0, help="real-time factor (> 0), or 'max' for lockstep (default 1)"
+    )
+    parser.add_argument(
+        "--idle-speed",
+        type=_factor,
+        default=1.0,
+        metavar="FACTOR",
+        help="with --speed max: the real-time factor while no client is stepping (default 1; see docs/simulator.md)",
     )
     parser.add_argument("--vehicle", metavar="FILE", help="vehicle TOML file (default: PX4's SIH quadrotor)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the simulation and link faults (default 0)")
@@ -339,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         port=ports.port,
         local_port=ports.local_port,
         speed=args.speed,
+        idle_speed=args.idle_speed,
         vehicle=vehicle,
         seed=args.seed,
         signing_key=args.signing_key,

@@ -23,6 +23,9 @@ the start. A simulator that falls behind catches up, but never by more than :dat
 * A client that is not stepping (it sends no setpoints, or fewer than one per sync tick, like MAVSDK's 20 Hz stream
   of wall time) gets real time, so sim time advances at least as fast as the wall clock. A stepping client that
   misses its grace, or whose lockstep message stops (no sync tick for a simulated second), falls back to that too.
+  ``idle_speed`` makes that pace a multiple of real time: a client that only watches while it is not stepping (an
+  app waiting for the pre-arm checks, or for PX4's AUTO.LAND to finish) then waits that many times less. A client
+  that streams setpoints on its own wall clock, as MAVSDK does, needs 1: at 5 its 20 Hz is 4 Hz of vehicle time.
 
 An answer acts from the next tick (4 ms later), in both modes: the physics of a tick runs while the client computes
 its answer, which is how PX4 takes setpoints (it applies what has arrived when its controllers next run; a v1.15
@@ -87,12 +90,12 @@ class RealTimeClock:
 class LockstepClock:
     """Lockstep with a stepping client, real time otherwise (see the module docstring)."""
 
-    def __init__(self, grace: float = DEFAULT_GRACE_S) -> None:
+    def __init__(self, grace: float = DEFAULT_GRACE_S, idle_speed: float = 1.0) -> None:
         if not grace > 0.0:
             raise ValueError(f"grace must be > 0, got {grace}")
         self.grace = grace
         self.stepping = False
-        self._real_time = RealTimeClock(1.0)
+        self._real_time = RealTimeClock(idle_speed)
         self._streak = 0
         self._awaiting = False
         self._answered = False
@@ -173,11 +176,12 @@ def _expire(waiter: asyncio.Future[None]) -> None:
 Clock = RealTimeClock | LockstepClock
 
 
-def make_clock(speed: float | str, grace: float = DEFAULT_GRACE_S) -> Clock:
-    """The clock for ``--speed``: ``"max"`` is lockstep, a number > 0 a real-time factor."""
+def make_clock(speed: float | str, grace: float = DEFAULT_GRACE_S, idle_speed: float = 1.0) -> Clock:
+    """The clock for ``--speed``: ``"max"`` is lockstep (``idle_speed`` times real time while no client steps), a
+    number > 0 a real-time factor."""
     if isinstance(speed, str):
         if speed.strip().lower() == "max":
-            return LockstepClock(grace)
+            return LockstepClock(grace, idle_speed)
         try:
             speed = float(speed)
         except ValueError:

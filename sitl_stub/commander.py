@@ -544,13 +544,11 @@ def _arm_disarm(c: Commander, p: tuple[float, ...], sample: Sample) -> Outcome:
 
 
 def _arming_refusal(c: Commander, t: float) -> str:
-    if not c.ready(t):
-        return NOT_READY_TEXT
+    """PX4 v1.15 gives one text for every failed pre-arm check (measured during the warm-up and in OFFBOARD with no
+    setpoint stream); the reasons themselves go out as events."""
     if c.terminated:
         return "Arming denied: flight termination active"
-    if c.mode is Mode.OFFBOARD and not c.offboard_signal(t):
-        return "Arming denied: No offboard signal"
-    return f"Arming denied: {c.mode.label} does not allow arming"
+    return NOT_READY_TEXT
 
 
 def _arm(c: Commander, sample: Sample) -> Commander:
@@ -637,7 +635,7 @@ def update(c: Commander, sample: Sample) -> tuple[Commander, tuple[Notice, ...]]
         if c.took_off and c.landed and 0.0 < s.disarm_land <= t - c.landed_at:
             return _disarm(c), (*notices, (INFO, "Disarmed by landing\t"))
         if c.mode is Mode.OFFBOARD and t >= c.offboard_at + s.offboard_loss_timeout + OFFBOARD_FALLBACK_DELAY:
-            return _offboard_lost(c, sample), (*notices, (CRITICAL, "Failsafe activated: no offboard signal"))
+            return _offboard_lost(c, sample), (*notices, (CRITICAL, FAILSAFE_TEXT))
         c = _progress(c, sample)
     return c, notices
 

@@ -193,6 +193,7 @@ class Simulator:
         origin: GeoOrigin | None = None,
         lockstep_message: int = LOCKSTEP_MESSAGE,
         lockstep_grace: float = DEFAULT_GRACE_S,
+        idle_speed: float = 1.0,
         signing_key: bytes | None = None,
         faults: DuplexFaults | None = None,
         flood_limit: FloodLimit | None = DEFAULT_FLOOD_LIMIT,
@@ -225,7 +226,7 @@ class Simulator:
         self._host = host
         self._requested_local_port = local_port
         self._requested_gcs_local_port = gcs_local_port
-        self._clock = make_clock(speed, lockstep_grace)
+        self._clock = make_clock(speed, lockstep_grace, idle_speed)
         self._lockstep_id = lockstep_message
         self._vehicle = vehicle or VehicleConfig()
         self._origin = origin or GeoOrigin()

@@ -155,6 +155,12 @@ def vehicle_address(gcs: socket.socket) -> tuple[str, int]:
             return address
 
 
+def gcs_heartbeat() -> bytes:
+    """A ground station's HEARTBEAT (QGroundControl's ids): PX4 sends STATUSTEXT only to links that heard one."""
+    codec = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
+    return codec.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4).pack(codec)
+
+
 def joystick(gcs: socket.socket, to: tuple[str, int], target_system: int = 1) -> None:
     """A ground station's centred virtual joystick (MANUAL_CONTROL, throttle mid), which PX4 SITL's manual modes
     need."""

@@ -18,6 +18,9 @@ import pytest
 from flight_helpers import PLANS, offboard_command, wait_for_line
 from test_stub_orphans import EXIT_WITHIN_S, gone_within, killed_at_exit
 
+from offboard.builtin_sim import IDLE_SPEED, BuiltinSimulator
+from sitl_stub import cli
+
 pytestmark = [
     pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc"),
     pytest.mark.timeout(60),
@@ -66,3 +69,9 @@ def test_the_builtin_simulator_dies_with_a_killed_offboard_fly(tmp_path):
             app.kill()
             app.wait()
         app.stderr.close()
+
+
+def test_the_builtin_simulator_asks_for_the_idle_speed_in_lockstep_only():
+    assert BuiltinSimulator(14540, speed="max").args[-2:] == ["--idle-speed", IDLE_SPEED]
+    assert "--idle-speed" not in BuiltinSimulator(14540, speed="1").args
+    assert cli.build_parser().parse_args(["--speed", "max", "--idle-speed", "5"]).idle_speed == 5.0

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter
-from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, UdpProxy, free_port, offboard_command
+from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, UdpProxy, free_port, gcs_heartbeat, offboard_command
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.commands import CommandTimeout
@@ -35,6 +35,7 @@ from offboard.link.transport import MavlinkLink
 from offboard.log.reader import TruncatedLogWarning, open_log
 from offboard.log.schema import STATE
 from offboard.vehicle import Vehicle
+from sitl_stub.commander import FAILSAFE_TEXT
 
 BAD_LINK = ("--loss", "0.2", "--latency", "50", "--jitter", "10")  # each way
 BAD_LINK_SPEED = {"hover": "2", "circle": "1"}
@@ -45,7 +46,7 @@ BAD_LINK_SPEED = {"hover": "2", "circle": "1"}
 BAD_LINK_RMS_M = {"hover": 0.015, "circle": 0.10}
 BAD_LINK_SEGMENT_MAX_M = {"hover": 0.03, "circle": 0.35}
 OFFBOARD_LOSS_S = 1.5  # PX4's COM_OF_LOSS_T (1 s) plus the 0.5 s PX4 v1.15 SITL took to leave OFFBOARD (measured)
-FALLBACK_TEXT = "Failsafe activated: no offboard signal"
+FALLBACK_TEXT = FAILSAFE_TEXT
 
 
 class Tap(UdpProxy):
@@ -60,8 +61,13 @@ class Tap(UdpProxy):
         self.texts: list[tuple[float, str]] = []
         self.vehicle_t = 0.0
         self.fallback = threading.Event()
+        self.greeted = False
 
     def down(self, data: bytes) -> bytes:
+        if not self.texts and self._vehicle is not None and not self.greeted:
+            # A ground station on this link (as QGroundControl behind a router): PX4 then sends it its STATUSTEXTs.
+            self.greeted = True
+            self.vehicle_side.sendto(gcs_heartbeat(), self._vehicle)
         messages = self.down_parser.parse_buffer(data) or []
         for m in messages:
             if m.get_type() == "ATTITUDE_QUATERNION":

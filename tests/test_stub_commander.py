@@ -103,7 +103,7 @@ def test_disarmed_offboard_is_accepted_without_setpoints_but_cannot_arm():
     assert c.base_mode == 1 and c.system_status(0.0) == cm.STATE_UNINIT  # pre-arm checks fail in this mode
     c, result, notices = cm.handle_command(c, cm.CMD_COMPONENT_ARM_DISARM, (1.0,), sample(0.0))
     assert result is Result.TEMPORARILY_REJECTED and not c.armed
-    assert any("No offboard signal" in text for _, text in notices)
+    assert notices == ((cm.CRITICAL, cm.NOT_READY_TEXT),)  # PX4's one text for every failed pre-arm check
 
 
 def test_armed_offboard_needs_a_live_signal():

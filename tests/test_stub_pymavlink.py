@@ -585,3 +585,11 @@ def test_cli_bad_vehicle_file_is_one_line_and_exit_2(tmp_path: Path):
 def test_cli_bad_argument_is_one_line_and_exit_2(args):
     out = run_cli(*args)
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
+
+
+async def test_lockstep_without_a_stepping_client_runs_at_the_idle_speed():
+    """A client that only watches gets ``idle_speed`` times real time: 12 s of vehicle time pass within 8 s of wall
+    time at 8x (1.5 s due), which real time (1x, 12 s) could not do."""
+    async with stub("max", idle_speed=8.0, ground_station=False) as (sim, client):
+        await client.receive(lambda m: m.get_type() == "ATTITUDE_QUATERNION" and m.time_boot_ms >= 12_000, 8.0)
+        assert not sim.stepping
