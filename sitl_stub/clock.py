@@ -26,6 +26,9 @@ the start. A simulator that falls behind catches up, but never by more than :dat
   ``idle_speed`` makes that pace a multiple of real time: a client that only watches while it is not stepping (an
   app waiting for the pre-arm checks, or for PX4's AUTO.LAND to finish) then waits that many times less. A client
   that streams setpoints on its own wall clock, as MAVSDK does, needs 1: at 5 its 20 Hz is 4 Hz of vehicle time.
+  Faster than real time, a client that has answered within the last :data:`TRYING_S` of wall time is given up to
+  one real-time tick (4 ms) to answer each sync tick, so a stepping client that lost the lock (a loaded machine)
+  locks again within :data:`LOCK_AFTER` sync ticks instead of chasing the faster pace.
 
 An answer acts from the next tick (4 ms later), in both modes: the physics of a tick runs while the client computes
 its answer, which is how PX4 takes setpoints (it applies what has arrived when its controllers next run; a v1.15
@@ -51,6 +54,7 @@ TICK_S = TICK_US * 1e-6
 MAX_LAG_S = 0.1
 LOCK_AFTER = 5
 DEFAULT_GRACE_S = 1.0
+TRYING_S = 0.5
 _SYNC_TIMEOUT_TICKS = TICK_HZ  # a stepping client's lockstep stream may pause for one simulated second
 _YIELD_TICKS = 25  # a stepping simulator lets other tasks run at least this often (in sync ticks)
 _POLL_MAX = 64  # datagrams read straight from the socket per wait: a flood then goes through the event loop
@@ -96,6 +100,8 @@ class LockstepClock:
         self.grace = grace
         self.stepping = False
         self._real_time = RealTimeClock(idle_speed)
+        self._patient = idle_speed > 1.0
+        self._answered_at = -math.inf
         self._streak = 0
         self._awaiting = False
         self._answered = False
@@ -108,6 +114,7 @@ class LockstepClock:
 
     def answer(self) -> None:
         """A SET_ATTITUDE_TARGET addressed to the vehicle arrived."""
+        self._answered_at = time.monotonic()
         if self._awaiting and not self._answered:
             self._answered = True
             waiter = self._waiter
@@ -126,6 +133,9 @@ class LockstepClock:
                     self._stop_stepping()
             else:
                 await self._real_time.end_tick(sync)
+                trying = time.monotonic() - self._answered_at < TRYING_S
+                if sync and not self._answered and self._patient and trying:
+                    await self._wait(TICK_S)
                 if sync:
                     self._streak = self._streak + 1 if self._answered else 0
                     if self._streak >= LOCK_AFTER:
@@ -147,16 +157,20 @@ class LockstepClock:
         if self._answered:
             return
         self._since_yield = 0
+        await self._wait(self.grace)
+        if not self._answered:
+            self._stop_stepping()
+
+    async def _wait(self, timeout: float) -> None:
+        """Until the answer arrives or ``timeout`` s of wall time pass."""
         loop = asyncio.get_running_loop()
         waiter = self._waiter = loop.create_future()
-        timer = loop.call_later(self.grace, _expire, waiter)
+        timer = loop.call_later(timeout, _expire, waiter)
         try:
             await waiter
         finally:
             timer.cancel()
             self._waiter = None
-        if not self._answered:
-            self._stop_stepping()
 
     def _stop_stepping(self) -> None:
         self.stepping = False

@@ -74,6 +74,17 @@ def hold_commands(messages: list[mavlink.MAVLink_message]) -> list[mavlink.MAVLi
     ]
 
 
+def stop_process(process: subprocess.Popen, timeout: float = 10.0) -> None:
+    """Stop a process the test started, by its PID: SIGTERM, then SIGKILL if it is not gone within ``timeout``."""
+    if process.poll() is None:
+        process.terminate()
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
 def udp_socket() -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))

@@ -415,7 +415,7 @@ async def test_a_second_autopilot_on_the_port_is_never_listened_to():
             stream = vehicle.samples(maxsize=1000)
             got = [await stream.get() for _ in range(100)]
             await vehicle.set_mode("OFFBOARD")
-            with pytest.raises(CommandRefused, match=r"No offboard signal"):
+            with pytest.raises(CommandRefused, match=r"^arm: TEMPORARILY_REJECTED"):
                 await vehicle.arm()  # the stub refuses; the impostor's ACCEPTED is not taken
         finally:
             shouting.cancel()

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -27,7 +26,7 @@ from pathlib import Path
 
 import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter
-from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, UdpProxy, free_port, gcs_heartbeat, offboard_command
+from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, UdpProxy, free_port, gcs_heartbeat, offboard_command, stop_process
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.commands import CommandTimeout
@@ -94,12 +93,6 @@ def _stub(port: int, *extra: str) -> subprocess.Popen[bytes]:
     )
 
 
-def _stop(process: subprocess.Popen[bytes]) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-        process.wait(10)
-
-
 @dataclass(frozen=True)
 class Flown:
     returncode: int
@@ -149,7 +142,7 @@ def test_a_plan_flies_through_loss_latency_and_jitter_within_its_bound(tmp_path,
     try:
         flown = _fly_connected(tmp_path, plan, app_port)
     finally:
-        _stop(stub)
+        stop_process(stub)
     report = stub.stdout.read().decode() if stub.stdout else ""
     assert flown.returncode == 0, flown.stderr[-2000:]
     s = flown.summary
@@ -217,7 +210,7 @@ def test_a_killed_app_leaves_px4s_failsafe_to_act_and_a_readable_log(tmp_path):
         assert tap.fallback.wait(15), tap.texts
         killed_at = tap.last_setpoint_t  # read after the fallback: by then the tap has passed all the app sent
     finally:
-        _stop(stub)
+        stop_process(stub)
         tap.stop.set()
         tap.join(5)
     assert killed_at is not None
@@ -251,9 +244,9 @@ def test_an_autopilot_restarted_mid_flight_ends_the_flight_in_one_line_and_is_no
         restarted = _stub(tap.vehicle_port, "--speed", "max")  # a new boot: disarmed, on the ground, clock at 0
         stdout, stderr = app.communicate(timeout=60)
     finally:
-        _stop(stub)
+        stop_process(stub)
         if restarted is not None:
-            _stop(restarted)
+            stop_process(restarted)
         tap.stop.set()
         tap.join(5)
     assert app.returncode == 1, stderr

@@ -20,6 +20,7 @@ from flight_helpers import (
     free_port,
     joystick,
     offboard_command,
+    stop_process,
     vehicle_address,
     wait_for_line,
 )
@@ -28,16 +29,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from offboard.link.forward import command_source
 
 TIMEOUT_S = 120
-
-
-def _stop(process: subprocess.Popen) -> None:
-    if process.poll() is None:
-        process.terminate()
-        try:
-            process.wait(5)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
 
 
 @pytest.fixture
@@ -89,8 +80,8 @@ def test_a_ground_station_taking_the_vehicle_ends_the_flight_for_good(
         command_mode(gcs, vehicle, main, sub)
         code, text, summary = _finish(app, stub, tmp_path)
     finally:
-        _stop(app)
-        _stop(stub)
+        stop_process(app)
+        stop_process(stub)
     assert code == 1, text
     line = f"the autopilot left OFFBOARD for {mode}: control stays with the pilot"
     assert line in text
@@ -109,8 +100,8 @@ def test_a_px4_failsafe_taking_the_vehicle_is_named_and_obeyed(tmp_path: Path, g
     try:
         code, text, summary = _finish(app, stub, tmp_path)
     finally:
-        _stop(app)
-        _stop(stub)
+        stop_process(app)
+        stop_process(stub)
     assert code == 1, text
     assert "the autopilot left OFFBOARD for AUTO.LOITER: control stays with the pilot" in text
     event, sent = after_take_over(tmp_path / "flight.mcap")
@@ -143,7 +134,7 @@ def test_a_ground_station_forwarded_through_the_app_is_named_when_it_takes_the_v
         command_mode(gcs, to_app, 4, 3)
         out, err = app.communicate(timeout=TIMEOUT_S)
     finally:
-        _stop(app)
+        stop_process(app)
     assert app.returncode == 1, out + err
     line = "the autopilot left OFFBOARD for AUTO.LOITER: control stays with the pilot"
     assert line in out + err

@@ -11,7 +11,7 @@ import struct
 from collections.abc import Callable, Iterator
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from offboard.control.lee import (
@@ -468,8 +468,17 @@ def cases(draw: st.DrawFn) -> tuple[RigidBodyState, TrajectoryPoint, VehiclePara
     return state, ref, vehicle, gains
 
 
+_TINY_HEADING = (  # found by this test: |b3c x b1d|^2 was 2e-309 and its cube underflowed to 0 (NaN moments)
+    RigidBodyState(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), ((-1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0))),
+    TrajectoryPoint((0.0, 0.0, 0.0), b1=(0.0, 4.802219316750713e-155, 0.0), b1_dot=(0.0, 1.0, 0.0)),
+    VehicleParams(1.0, (1.0, 1.0, 1.0), 9.81, 0.0),
+    Gains((1.0,) * 3, (1.0,) * 3, (1.0,) * 3, (1.0,) * 3),
+)
+
+
 @settings(max_examples=300, deadline=None)
 @given(cases())
+@example(_TINY_HEADING)
 def test_outputs_are_finite_for_random_finite_inputs(
     case: tuple[RigidBodyState, TrajectoryPoint, VehicleParams, Gains],
 ) -> None:

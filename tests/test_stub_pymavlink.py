@@ -467,8 +467,8 @@ async def test_a_client_killed_mid_flight_leaves_offboard_for_position_hold_one_
         await until(lambda: pilot.t_ms >= 2500 and sim.commander.mode is Mode.OFFBOARD, client)
         assert sim.commander.armed and sim.plant.state.p[2] < -1.0
         client.on_datagram = None  # kill -9: nothing more is sent, not even a last word
-        failsafe, _ = await client.receive(lambda m: m.get_type() == "STATUSTEXT" and "offboard" in m.text)
-        assert "Failsafe activated" in failsafe.text
+        failsafe, _ = await client.receive(lambda m: m.get_type() == "STATUSTEXT" and "Failsafe" in m.text)
+        assert failsafe.text == "Failsafe activated\t"  # PX4's words
         stamped, _ = await client.receive(lambda m: m.get_type() == "ATTITUDE")
         assert stamped.time_boot_ms / 1000 - sim.commander.offboard_at == pytest.approx(1.5, abs=0.0045)
         assert sim.commander.mode is Mode.POSCTL and sim.commander.armed  # COM_OBL_RC_ACT 0, as PX4 SITL measured

@@ -266,28 +266,12 @@ def _translational(
         c0, c1, c2 = _fallback_b3c(R)
         dc0 = dc1 = dc2 = ddc0 = ddc1 = ddc2 = 0.0
 
-    # C = b3c x b1d and its derivatives; b2c = C/|C|.
-    h0, h1, h2 = ref.b1
-    dh0, dh1, dh2 = ref.b1_dot
-    ddh0, ddh1, ddh2 = ref.b1_ddot
-    C0 = c1 * h2 - c2 * h1
-    C1 = c2 * h0 - c0 * h2
-    C2 = c0 * h1 - c1 * h0
-    cc = C0 * C0 + C1 * C1 + C2 * C2
-    if cc <= _HEADING_EPS * _HEADING_EPS * (h0 * h0 + h1 * h1 + h2 * h2):
-        h0, h1, h2 = _fallback_heading(R, c0, c1, c2)
-        C0 = c1 * h2 - c2 * h1
-        C1 = c2 * h0 - c0 * h2
-        C2 = c0 * h1 - c1 * h0
-        cc = C0 * C0 + C1 * C1 + C2 * C2
-        dh0 = dh1 = dh2 = ddh0 = ddh1 = ddh2 = 0.0
-    dC0 = dc1 * h2 - dc2 * h1 + c1 * dh2 - c2 * dh1
-    dC1 = dc2 * h0 - dc0 * h2 + c2 * dh0 - c0 * dh2
-    dC2 = dc0 * h1 - dc1 * h0 + c0 * dh1 - c1 * dh0
-    ddC0 = ddc1 * h2 - ddc2 * h1 + 2.0 * (dc1 * dh2 - dc2 * dh1) + c1 * ddh2 - c2 * ddh1
-    ddC1 = ddc2 * h0 - ddc0 * h2 + 2.0 * (dc2 * dh0 - dc0 * dh2) + c2 * ddh0 - c0 * ddh2
-    ddC2 = ddc0 * h1 - ddc1 * h0 + 2.0 * (dc0 * dh1 - dc1 * dh0) + c0 * ddh1 - c1 * ddh0
-    e0, e1, e2, de0, de1, de2, dde0, dde1, dde2 = _unit(C0, C1, C2, dC0, dC1, dC2, ddC0, ddC1, ddC2, cc)
+    # b2c = C/|C| with C = b3c x b1d, and its derivatives.
+    c, dc, ddc = (c0, c1, c2), (dc0, dc1, dc2), (ddc0, ddc1, ddc2)
+    b2c = _b2c(c, dc, ddc, ref.b1, ref.b1_dot, ref.b1_ddot)
+    if b2c is None:
+        b2c = _b2c(c, dc, ddc, _fallback_heading(R, c0, c1, c2), ZERO3, ZERO3)
+    e0, e1, e2, de0, de1, de2, dde0, dde1, dde2 = b2c  # type: ignore[misc]
 
     # b1c = b2c x b3c and its derivatives.
     b0 = e1 * c2 - e2 * c1
@@ -383,6 +367,34 @@ def _fallback_b3c(R: Mat3) -> Vec3:
     if not n > 0.0:  # R is not a rotation; any unit axis keeps the output finite
         return (0.0, 0.0, 1.0)
     return (x / n, y / n, z / n)
+
+
+def _b2c(
+    c: Vec3, dc: Vec3, ddc: Vec3, h: Vec3, dh: Vec3, ddh: Vec3
+) -> tuple[float, float, float, float, float, float, float, float, float] | None:
+    """``b2c = C/|C|`` with ``C = b3c x b1d`` (``c``, ``h``) and both derivatives, or None where the heading is
+    degenerate: b1d (nearly) along b3c, or so small against its own derivatives that b2c's rates overflow."""
+    c0, c1, c2 = c
+    dc0, dc1, dc2 = dc
+    ddc0, ddc1, ddc2 = ddc
+    h0, h1, h2 = h
+    dh0, dh1, dh2 = dh
+    ddh0, ddh1, ddh2 = ddh
+    C0 = c1 * h2 - c2 * h1
+    C1 = c2 * h0 - c0 * h2
+    C2 = c0 * h1 - c1 * h0
+    cc = C0 * C0 + C1 * C1 + C2 * C2
+    if cc <= _HEADING_EPS * _HEADING_EPS * (h0 * h0 + h1 * h1 + h2 * h2):
+        return None
+    dC0 = dc1 * h2 - dc2 * h1 + c1 * dh2 - c2 * dh1
+    dC1 = dc2 * h0 - dc0 * h2 + c2 * dh0 - c0 * dh2
+    dC2 = dc0 * h1 - dc1 * h0 + c0 * dh1 - c1 * dh0
+    ddC0 = ddc1 * h2 - ddc2 * h1 + 2.0 * (dc1 * dh2 - dc2 * dh1) + c1 * ddh2 - c2 * ddh1
+    ddC1 = ddc2 * h0 - ddc0 * h2 + 2.0 * (dc2 * dh0 - dc0 * dh2) + c2 * ddh0 - c0 * ddh2
+    ddC2 = ddc0 * h1 - ddc1 * h0 + 2.0 * (dc0 * dh1 - dc1 * dh0) + c0 * ddh1 - c1 * ddh0
+    out = _unit(C0, C1, C2, dC0, dC1, dC2, ddC0, ddC1, ddC2, cc)
+    rates = out[3] + out[4] + out[5] + out[6] + out[7] + out[8]
+    return out if rates - rates == 0.0 else None  # inf or NaN somewhere: not a usable heading
 
 
 def _fallback_heading(R: Mat3, c0: float, c1: float, c2: float) -> Vec3:
