@@ -1,5 +1,12 @@
 """Shared by every tier. Its presence puts ``tests/`` on ``sys.path`` (pytest's rootdir-relative import), so the
-helpers here (``flight_helpers``, ``fake_autopilot``, ``px4_sitl``) import by name from any tier's folder."""
+helpers here (``flight_helpers``, ``fake_autopilot``, ``px4_sitl``) import by name from any tier's folder.
+
+The tiers: ``tests/*.py`` are unit and stub tests, ``tests/px4/`` flies real PX4, ``tests/conformance/`` runs one
+suite on the stub and on PX4. Tests that fly whole flights or run a simulator for seconds are marked ``slow``
+(the modules in :data:`SLOW_MODULES`, the PX4 tier and the conformance suite, or a test's own mark), so
+
+    python -m pytest -m "not slow"     # the fast tier: pure code, fakes and short stub sessions, under a minute
+"""
 
 from __future__ import annotations
 
@@ -7,6 +14,32 @@ import os
 
 import pytest
 from px4_sitl import ENV_VAR, SKIP_REASON, Runtime, RuntimeNotFound, find_runtime
+
+SLOW_MODULES = frozenset(
+    {
+        "test_app_signing",  # a signed flight
+        "test_bench_smoke",
+        "test_builtin_sim",
+        "test_fleet",
+        "test_fly_e2e",
+        "test_fly_failsafes",
+        "test_fly_faults",
+        "test_fly_takeover",
+        "test_hover_estimator_flight",
+        "test_link_stream",
+        "test_replay",  # its fixtures fly
+        "test_reproduce",
+        "test_stub_mavsdk",
+    }
+)
+"""Modules whose every test flies or runs a simulator for seconds of wall time."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        path = item.path
+        if path.stem in SLOW_MODULES or {"px4", "conformance"} & set(path.parent.parts[-1:]):
+            item.add_marker(pytest.mark.slow)
 
 
 @pytest.fixture(scope="session")

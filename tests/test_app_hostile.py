@@ -251,6 +251,7 @@ near_positions = st.builds(
 
 @FUZZ
 @given(st.lists(st.one_of(*(_message(cls) for cls in HANDLED), near_attitudes, near_positions), max_size=30))
+@pytest.mark.slow
 async def test_random_field_values_never_raise_nor_make_a_non_finite_sample(messages):
     live = await _live()
     try:
@@ -312,6 +313,7 @@ def _fuzzed(rng: random.Random, genuine: list[bytes], foreign: mavlink.MAVLink, 
 
 
 @pytest.mark.timeout(20)  # 2-4 s measured
+@pytest.mark.slow
 async def test_a_flood_of_fuzzed_datagrams_loses_no_genuine_telemetry_and_the_app_still_answers():
     received = asyncio.Event()
     target = 0

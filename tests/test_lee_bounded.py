@@ -108,6 +108,7 @@ def _check_chain(outs: list[tuple[float, ControlOutput]], dt: float, where=lambd
     return checked
 
 
+@pytest.mark.slow
 def test_the_integral_term_keeps_omega_c_exact_and_removes_a_constant_push() -> None:
     dt = 1e-3
     # The chain differentiates along the model, which knows no push: check it on the modelled plant, where the

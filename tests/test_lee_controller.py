@@ -201,6 +201,7 @@ _V_D = (1.0, -0.5, -0.3)  # m/s: north, west and up
 
 
 @pytest.mark.parametrize("mode", ["position", "velocity"])
+@pytest.mark.slow
 def test_drag_feed_forward_removes_the_steady_error_of_a_constant_velocity_reference(mode: str) -> None:
     """The plant has drag. With the feed-forward and the chain along the model with drag the error goes to zero.
     The papers' law leaves at least the steady error that drag alone would (a position reference lags by
@@ -479,6 +480,7 @@ _TINY_HEADING = (  # found by this test: |b3c x b1d|^2 was 2e-309 and its cube u
 @settings(max_examples=300, deadline=None)
 @given(cases())
 @example(_TINY_HEADING)
+@pytest.mark.slow
 def test_outputs_are_finite_for_random_finite_inputs(
     case: tuple[RigidBodyState, TrajectoryPoint, VehicleParams, Gains],
 ) -> None:

@@ -136,6 +136,7 @@ async def test_connect_flies_the_system_asked_for(fleet, tmp_path):
             await link.close()
 
 
+@pytest.mark.slow
 async def test_connect_to_a_system_that_is_not_there_is_one_line_naming_who_is(fleet, tmp_path):
     one, _ = fleet
     with Recorder(tmp_path / "flight.mcap") as recorder, pytest.raises(FlightError) as info:

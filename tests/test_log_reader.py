@@ -87,6 +87,7 @@ def test_what_is_not_a_flight_log_is_one_line_naming_the_file(tmp_path: Path, co
     assert message.startswith(str(path)) and complaint in message and "\n" not in message
 
 
+@pytest.mark.slow
 def test_recovery_from_cuts_at_random_points_is_monotone_and_never_raises(
     chunked: Path, everything: list, tmp_path: Path
 ) -> None:
@@ -160,6 +161,7 @@ def test_a_damaged_chunk_in_a_complete_log_is_an_error(chunked: Path, tmp_path: 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(fraction=st.floats(0.0, 1.0))
+@pytest.mark.slow
 def test_any_cut_is_either_rejected_cleanly_or_recovered(chunked: Path, everything: list, tmp_path: Path, fraction):
     size = chunked.stat().st_size
     cut = round(fraction * size)

@@ -94,6 +94,7 @@ def heavy() -> Run:
     return fly(hover_plan(), 0.64, 25.0)
 
 
+@pytest.mark.slow
 def test_the_estimate_converges_to_the_real_hover_thrust_and_holds_altitude(heavy: Run) -> None:
     last = heavy.steps[-1]
     assert last.hover_thrust.hover_thrust == pytest.approx(0.64, rel=3e-3)
@@ -119,6 +120,7 @@ def test_without_the_estimate_the_heavier_vehicle_sags(heavy: Run) -> None:
     assert fixed.steps[-1].hover_thrust.hover_thrust == pytest.approx(0.64, rel=1e-2)
 
 
+@pytest.mark.slow
 def test_the_integral_makes_up_the_missing_thrust_up_to_its_bound() -> None:
     """With the default integral (at most 0.3 m g) and no estimate: 0.306 m g is missing, so the integral saturates
     and k_x e_z makes up only the 0.006 m g beyond its bound; a smaller deficit (0.58 instead of 0.64, 0.18 m g) is
@@ -137,6 +139,7 @@ def test_the_integral_makes_up_the_missing_thrust_up_to_its_bound() -> None:
     assert within.integral[2] == pytest.approx(-(0.58 / 0.49 - 1.0) * weight, rel=0.05)
 
 
+@pytest.mark.slow
 def test_the_estimate_maps_thrust_and_a_given_hover_thrust_does_not_move(heavy: Run) -> None:
     pipeline = ControlPipeline(hover_plan(), (0.0, 0.0, 0.0))
     assert pipeline.estimated
@@ -156,6 +159,7 @@ def test_the_estimate_maps_thrust_and_a_given_hover_thrust_does_not_move(heavy: 
     assert explicit.thrust_model is given
 
 
+@pytest.mark.slow
 def test_a_rerun_on_the_recorded_states_reproduces_the_estimate_bit_for_bit(heavy: Run) -> None:
     pipeline = ControlPipeline(hover_plan(), (0.0, 0.0, 0.0))
     rerun = [pipeline.step(s) for s in heavy.states]
@@ -163,6 +167,7 @@ def test_a_rerun_on_the_recorded_states_reproduces_the_estimate_bit_for_bit(heav
     assert [s.setpoint for s in rerun] == [s.setpoint for s in heavy.steps]
 
 
+@pytest.mark.slow
 def test_a_lighter_vehicle_is_learned_too() -> None:
     run = fly(hover_plan(), 0.35, 25.0)
     assert run.steps[-1].hover_thrust.hover_thrust == pytest.approx(0.35, rel=3e-3)

@@ -23,6 +23,7 @@ def test_the_samples_the_issue_asks_for_are_there():
 
 
 @pytest.mark.parametrize("name", ALL)
+@pytest.mark.slow
 def test_sample_passes_plan_check(name, capsys):
     path = SAMPLES / name
     assert main(["plan", "check", str(path)]) == 0
@@ -112,6 +113,7 @@ def test_flips_are_positive_thrust_rates_segments_between_position_segments():
     assert all(-x[2] > 3.0 for s in result.segments if s.mode != "takeoff" for x in s.track.x)
 
 
+@pytest.mark.slow
 def test_plan_show_writes_a_png(tmp_path, capsys):
     out = tmp_path / "circle.png"
     assert main(["plan", "show", str(SAMPLES / "circle.toml"), "--plot", str(out)]) == 0

@@ -428,12 +428,14 @@ async def fly_on_a_bad_link(seed: int) -> list[tuple[int, tuple[float, ...]]]:
         return pilot.positions
 
 
+@pytest.mark.slow
 async def test_lockstep_on_a_bad_link_flies_the_same_for_the_same_seed():
     first = await fly_on_a_bad_link(7)
     assert await fly_on_a_bad_link(7) == first
     assert await fly_on_a_bad_link(8) != first
 
 
+@pytest.mark.slow
 def test_cli_fault_options_reach_the_link_and_the_exit_report():
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))

@@ -228,6 +228,7 @@ def flying(how: str) -> Simulator:
     st.sampled_from(["ground", "offboard", "takeoff"]),
     st.lists(st.tuples(datagram(), st.integers(0, 40)), min_size=1, max_size=25),
 )
+@pytest.mark.slow
 def test_fuzzed_messages_never_raise_and_keep_the_vehicle_sane(start, script):
     s = flying(start)
     for (data, valid), ticks in script:
@@ -273,6 +274,7 @@ def harmless(draw: st.DrawFn) -> bytes:
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(harmless(), st.integers(0, 30)), min_size=1, max_size=30))
+@pytest.mark.slow
 def test_input_that_is_no_valid_message_for_this_vehicle_changes_nothing(script):
     hit, reference = sim(), sim()
     for data, ticks in script:
@@ -433,6 +435,7 @@ def blast(port: int, seed: int, count: int) -> None:
 
 
 @pytest.mark.skipif(not Path("/proc/net/udp").exists(), reason="counts the kernel's drops from /proc/net/udp")
+@pytest.mark.slow
 async def test_a_flood_of_100k_fuzzed_datagrams_leaves_the_vehicle_answering_and_unchanged():
     async with stub(speed=1.0) as (s, client):
         client.command(512, 0)  # be the peer, as a client is

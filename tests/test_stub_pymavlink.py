@@ -460,6 +460,7 @@ async def test_offboard_loss_falls_back_to_position_mode_one_and_a_half_seconds_
 
 
 @pytest.mark.parametrize("speed", [10.0, "max"])
+@pytest.mark.slow
 async def test_a_client_killed_mid_flight_leaves_offboard_for_position_hold_one_and_a_half_seconds_later(speed):
     async with stub(speed, lockstep_grace=0.2) as (sim, client):
         client.command(511, mavlink.MAVLINK_MSG_ID_ATTITUDE, 4000)  # a time stamp in every datagram
@@ -515,6 +516,7 @@ async def fly_in_a_child(seed: int, tmp_path: Path) -> list[tuple[int, tuple[flo
         assert await proc.wait() == 0
 
 
+@pytest.mark.slow
 async def test_lockstep_gives_the_same_trajectory_for_the_same_seed_bit_for_bit(tmp_path: Path):
     first = await fly_in_process(7)
     assert len(first) == 601  # one LOCAL_POSITION_NED per 4 ms tick
@@ -587,6 +589,7 @@ def test_cli_bad_argument_is_one_line_and_exit_2(args):
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 async def test_lockstep_without_a_stepping_client_runs_at_the_idle_speed():
     """A client that only watches gets ``idle_speed`` times real time: 12 s of vehicle time pass within 8 s of wall
     time at 8x (1.5 s due), which real time (1x, 12 s) could not do."""

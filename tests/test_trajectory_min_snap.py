@@ -61,6 +61,7 @@ def test_starts_and_ends_at_rest(points, vmax, amax):
 
 @relaxed
 @given(waypoints, st.floats(0.5, 8.0), st.floats(0.5, 8.0))
+@pytest.mark.slow
 def test_time_allocation_meets_the_tighter_limit(points, vmax, amax):
     traj = minimum_snap(points, max_speed=vmax, max_accel=amax)
     speed, accel = dense_peaks(traj)
@@ -72,6 +73,7 @@ def test_time_allocation_meets_the_tighter_limit(points, vmax, amax):
 
 @relaxed
 @given(waypoints, gentle3, gentle3)
+@pytest.mark.slow
 def test_moving_start_state_is_matched_and_limits_hold(points, v0, a0):
     start = TrajectoryPoint(x=(0.5, -0.5, 0.0), v=v0, a=a0, j=(1.0, 0.0, 0.0))
     traj = minimum_snap(points, max_speed=6.0, max_accel=5.0, start=start)
@@ -115,6 +117,7 @@ def snap_cost(traj) -> float:
     return float(np.trapezoid(s2, t))
 
 
+@pytest.mark.slow
 def test_cost_is_below_stopping_at_every_waypoint():
     points = [(0.0, 0.0, 0.0), (4.0, 0.0, -1.0), (4.0, 4.0, -2.0), (0.0, 3.0, -1.0)]
     durations = [2.5, 3.0, 2.0]

@@ -455,6 +455,7 @@ async def test_a_mavsdk_autopilot_is_found_and_answers_commands():
 # -- the simulator -------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 async def test_sitl_stub_is_found_streams_paired_telemetry_and_answers_commands():
     """Against sitl_stub in real time: discovery, rate requests, one sample per tick, a refusal and acceptances."""
     async with MavlinkLink("udpin://127.0.0.1:0") as link, Simulator(port=link.local_address[1], local_port=0):
