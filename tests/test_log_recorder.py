@@ -588,7 +588,7 @@ def test_a_write_failure_mid_flight_never_reaches_the_control_loop(tmp_path: Pat
 # --- the process ends: signals, kill -9, no close() -----------------------------------------------------------------
 
 CHILD = r"""
-import signal, sys
+import signal, sys, time
 from offboard.log.recorder import Recorder
 from offboard.state import RigidBodyState
 
@@ -618,10 +618,12 @@ else:
             step()
         rec.flush()
         print("flushed", flush=True)
-        while True:  # flat out, flushing as the runner does (every simulated second), which bounds the queue
+        next_flush = time.monotonic()
+        while True:  # flat out, flushing a few times a second as the runner does, which bounds the queue
             step()
-            if how != "flat-out" and n % 250 == 0:
+            if how != "flat-out" and time.monotonic() >= next_flush:
                 rec.flush()
+                next_flush = time.monotonic() + 0.25
 """
 
 

@@ -24,6 +24,7 @@ few microseconds, where numpy on 3x3 arrays would cost tens of times more (bench
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from offboard.geometry import ZERO3, Mat3, Vec3
@@ -274,15 +275,7 @@ def _translational(
     e0, e1, e2, de0, de1, de2, dde0, dde1, dde2 = b2c  # type: ignore[misc]
 
     # b1c = b2c x b3c and its derivatives.
-    b0 = e1 * c2 - e2 * c1
-    b1 = e2 * c0 - e0 * c2
-    b2 = e0 * c1 - e1 * c0
-    db0 = de1 * c2 - de2 * c1 + e1 * dc2 - e2 * dc1
-    db1 = de2 * c0 - de0 * c2 + e2 * dc0 - e0 * dc2
-    db2 = de0 * c1 - de1 * c0 + e0 * dc1 - e1 * dc0
-    ddb0 = dde1 * c2 - dde2 * c1 + 2.0 * (de1 * dc2 - de2 * dc1) + e1 * ddc2 - e2 * ddc1
-    ddb1 = dde2 * c0 - dde0 * c2 + 2.0 * (de2 * dc0 - de0 * dc2) + e2 * ddc0 - e0 * ddc2
-    ddb2 = dde0 * c1 - dde1 * c0 + 2.0 * (de0 * dc1 - de1 * dc0) + e0 * ddc1 - e1 * ddc0
+    b0, b1, b2, db0, db1, db2, ddb0, ddb1, ddb2 = _cross_chain(b2c[:3], b2c[3:6], b2c[6:], c, dc, ddc)
 
     # hat(Omega_c) = R_c^T R_c' read off column by column, and its derivative.
     Omega_c = (c0 * de0 + c1 * de1 + c2 * de2, b0 * dc0 + b1 * dc1 + b2 * dc2, e0 * db0 + e1 * db1 + e2 * db2)
@@ -374,27 +367,36 @@ def _b2c(
 ) -> tuple[float, float, float, float, float, float, float, float, float] | None:
     """``b2c = C/|C|`` with ``C = b3c x b1d`` (``c``, ``h``) and both derivatives, or None where the heading is
     degenerate: b1d (nearly) along b3c, or so small against its own derivatives that b2c's rates overflow."""
-    c0, c1, c2 = c
-    dc0, dc1, dc2 = dc
-    ddc0, ddc1, ddc2 = ddc
-    h0, h1, h2 = h
-    dh0, dh1, dh2 = dh
-    ddh0, ddh1, ddh2 = ddh
-    C0 = c1 * h2 - c2 * h1
-    C1 = c2 * h0 - c0 * h2
-    C2 = c0 * h1 - c1 * h0
+    C0, C1, C2, dC0, dC1, dC2, ddC0, ddC1, ddC2 = _cross_chain(c, dc, ddc, h, dh, ddh)
     cc = C0 * C0 + C1 * C1 + C2 * C2
-    if cc <= _HEADING_EPS * _HEADING_EPS * (h0 * h0 + h1 * h1 + h2 * h2):
+    if cc <= _HEADING_EPS * _HEADING_EPS * (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]):
         return None
-    dC0 = dc1 * h2 - dc2 * h1 + c1 * dh2 - c2 * dh1
-    dC1 = dc2 * h0 - dc0 * h2 + c2 * dh0 - c0 * dh2
-    dC2 = dc0 * h1 - dc1 * h0 + c0 * dh1 - c1 * dh0
-    ddC0 = ddc1 * h2 - ddc2 * h1 + 2.0 * (dc1 * dh2 - dc2 * dh1) + c1 * ddh2 - c2 * ddh1
-    ddC1 = ddc2 * h0 - ddc0 * h2 + 2.0 * (dc2 * dh0 - dc0 * dh2) + c2 * ddh0 - c0 * ddh2
-    ddC2 = ddc0 * h1 - ddc1 * h0 + 2.0 * (dc0 * dh1 - dc1 * dh0) + c0 * ddh1 - c1 * ddh0
     out = _unit(C0, C1, C2, dC0, dC1, dC2, ddC0, ddC1, ddC2, cc)
     rates = out[3] + out[4] + out[5] + out[6] + out[7] + out[8]
     return out if rates - rates == 0.0 else None  # inf or NaN somewhere: not a usable heading
+
+
+def _cross_chain(
+    a: Sequence[float], da: Sequence[float], dda: Sequence[float], b: Vec3, db: Vec3, ddb: Vec3
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """``a x b`` and its two derivatives by the product rule (``a' x b + a x b'``, and so on)."""
+    a0, a1, a2 = a
+    da0, da1, da2 = da
+    dda0, dda1, dda2 = dda
+    b0, b1, b2 = b
+    db0, db1, db2 = db
+    ddb0, ddb1, ddb2 = ddb
+    return (
+        a1 * b2 - a2 * b1,
+        a2 * b0 - a0 * b2,
+        a0 * b1 - a1 * b0,
+        da1 * b2 - da2 * b1 + a1 * db2 - a2 * db1,
+        da2 * b0 - da0 * b2 + a2 * db0 - a0 * db2,
+        da0 * b1 - da1 * b0 + a0 * db1 - a1 * db0,
+        dda1 * b2 - dda2 * b1 + 2.0 * (da1 * db2 - da2 * db1) + a1 * ddb2 - a2 * ddb1,
+        dda2 * b0 - dda0 * b2 + 2.0 * (da2 * db0 - da0 * db2) + a2 * ddb0 - a0 * ddb2,
+        dda0 * b1 - dda1 * b0 + 2.0 * (da0 * db1 - da1 * db0) + a0 * ddb1 - a1 * ddb0,
+    )
 
 
 def _fallback_heading(R: Mat3, c0: float, c1: float, c2: float) -> Vec3:

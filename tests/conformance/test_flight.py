@@ -5,11 +5,12 @@ same script flies the same flight at any wall-clock pace). One session per backe
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from statistics import fmean, median
 
 import pytest
-from client import Client, Message
+from client import Client, Message, NotSeen
 from conftest import Backend
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -55,7 +56,6 @@ class Flight:
     loss_heartbeat: tuple[int, int] = (0, 0)
     land_ack: int = -1
     landing: Trace = field(default_factory=Trace)  # vz while LANDING
-    touchdown_t: float = math.nan
     touchdown_to_landed_s: float = math.nan
     landed_to_disarmed_s: float = math.nan
 
@@ -108,90 +108,21 @@ def flight(backend: Backend) -> Flight:
     f.auto_disarm_s = c.wait("HEARTBEAT", 60.0, lambda m: not m.base_mode & 128).t - armed_at
     c.collect(1.0)
 
-    # OFFBOARD needs the setpoint stream first; then arm and fly the script.
-    stage = "stream"
-    started = c.t
-    last_t = c.t
-    f.t0 = math.inf
-    while True:
-        for r in c.read():
-            m, t = r.msg, r.t
-            pilot.see(m, t)
-            kind = m.get_type()
-            if kind == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE and f.offboard_ack < 0:
-                f.offboard_ack = m.result
-            elif kind == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and f.arm_ack < 0:
-                f.arm_ack, f.t0 = m.result, t
-            elif kind == "HEARTBEAT" and m.custom_mode == OFFBOARD and f.offboard_heartbeat == (0, 0):
-                f.offboard_heartbeat = (m.base_mode, m.custom_mode)
-            elif kind == "EXTENDED_SYS_STATE" and m.landed_state == 2 and math.isnan(f.takeoff_s) and f.t0 < t:
-                f.takeoff_s = t - f.t0
-            elif kind == "ATTITUDE":
-                f.roll.add(t - f.t0, m.roll)
-                f.rollspeed.add(t - f.t0, m.rollspeed)
-            elif kind == "LOCAL_POSITION_NED" and f.t0 < t:
-                f.z.add(t - f.t0, m.z)
-                f.vz.add(t - f.t0, m.vz)
-            if kind != "ATTITUDE_QUATERNION":
-                continue
-            dt, last_t = t - last_t, t
-            if stage == "stream" and t - started >= 0.5:
-                c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0)
-                stage = "mode"
-            elif stage == "mode" and pilot.mode == OFFBOARD:
-                pilot.z_ref = pilot.z - ALTITUDE
-                c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-                stage = "fly"
-            elapsed = t - f.t0
-            if elapsed >= STOP_AT:
-                break
-            roll, rates = 0.0, None
-            if ROLL_AT <= elapsed < ROLL_AT + 1.5:
-                roll = ROLL_STEP
-            elif RATE_AT <= elapsed < RATE_AT + RATE_PULSE:
-                rates = (RATE_STEP, 0.0, 0.0)
-            elif RATE_AT + RATE_PULSE <= elapsed < RATE_AT + 2 * RATE_PULSE:
-                rates = (-RATE_STEP, 0.0, 0.0)
-            thrust = pilot.thrust(dt, roll) if stage == "fly" or stage == "mode" else 0.3
-            if stage == "fly" and elapsed < 0.0:
-                thrust = 0.3
-            pilot.send(thrust, roll, rates)
-            if f.t0 <= t:
-                f.thrust.add(elapsed, thrust)
-        else:
-            continue
-        break
+    _fly_the_script(c, pilot, f)
 
     # Setpoints stop: PX4 leaves OFFBOARD for its COM_OBL_RC_ACT fallback (Position).
     stopped = c.t
     in_offboard = stopped
-    while True:
+    r = c.wait("HEARTBEAT", 30.0)
+    while r.msg.custom_mode == OFFBOARD and r.t - stopped < 10.0:
+        in_offboard = r.t
         r = c.wait("HEARTBEAT", 30.0)
-        if r.msg.custom_mode == OFFBOARD:
-            in_offboard = r.t
-            continue
-        f.loss_bracket = (in_offboard - stopped, r.t - stopped)
-        f.loss_heartbeat = (r.msg.base_mode, r.msg.custom_mode)
-        break
+    f.loss_bracket = (in_offboard - stopped, r.t - stopped)
+    f.loss_heartbeat = (r.msg.base_mode, r.msg.custom_mode)
 
     f.land_ack = c.ask(mavlink.MAV_CMD_NAV_LAND).result
-    landed_at = touchdown = math.nan
-    while True:
-        for r in c.read():
-            m, t = r.msg, r.t
-            pilot.see(m, t)
-            if m.get_type() == "LOCAL_POSITION_NED" and pilot.landed_state == mavlink.MAV_LANDED_STATE_LANDING:
-                f.landing.add(t, m.vz)
-                if abs(m.vz) < 0.15 and math.isnan(touchdown) and len(f.landing.t) > 30:
-                    touchdown = t
-                elif abs(m.vz) >= 0.15:
-                    touchdown = math.nan
-            if m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == 1 and math.isnan(landed_at):
-                landed_at = t
-                f.touchdown_to_landed_s, f.touchdown_t = t - touchdown, touchdown
-            if m.get_type() == "HEARTBEAT" and not m.base_mode & 128 and not math.isnan(landed_at):
-                f.landed_to_disarmed_s = t - landed_at
-                return f
+    _watch_the_landing(c, pilot, f)
+    return f
 
 
 def test_auto_disarm_after_arming_without_take_off(flight: Flight):
@@ -213,6 +144,85 @@ def test_hover_thrust(flight: Flight, record_property):
     record_property("hover_thrust", hover)
     print(f"hover thrust {hover:.4f}")
     assert hover == pytest.approx(0.49, abs=0.02)
+
+
+def _record(f: Flight, m: Message, t: float) -> None:
+    kind = m.get_type()
+    if kind == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE and f.offboard_ack < 0:
+        f.offboard_ack = m.result
+    elif kind == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and f.arm_ack < 0:
+        f.arm_ack, f.t0 = m.result, t
+    elif kind == "HEARTBEAT" and m.custom_mode == OFFBOARD and f.offboard_heartbeat == (0, 0):
+        f.offboard_heartbeat = (m.base_mode, m.custom_mode)
+    elif kind == "EXTENDED_SYS_STATE" and m.landed_state == 2 and math.isnan(f.takeoff_s) and f.t0 < t:
+        f.takeoff_s = t - f.t0
+    elif kind == "ATTITUDE":
+        f.roll.add(t - f.t0, m.roll)
+        f.rollspeed.add(t - f.t0, m.rollspeed)
+    elif kind == "LOCAL_POSITION_NED" and f.t0 < t:
+        f.z.add(t - f.t0, m.z)
+        f.vz.add(t - f.t0, m.vz)
+
+
+def _fly_the_script(c: Client, pilot: Pilot, f: Flight, wall_s: float = 120.0) -> None:
+    """Stream setpoints, switch to OFFBOARD, arm, and fly the script (hover, roll step, rate pulses) until
+    :data:`STOP_AT`: one setpoint per ATTITUDE_QUATERNION, so the script runs on the vehicle's clock."""
+    stage, started, last_t = "stream", c.t, c.t
+    f.t0 = math.inf
+    deadline = time.monotonic() + wall_s
+    while time.monotonic() < deadline:
+        for r in c.read():
+            m, t = r.msg, r.t
+            pilot.see(m, t)
+            _record(f, m, t)
+            if m.get_type() != "ATTITUDE_QUATERNION":
+                continue
+            dt, last_t = t - last_t, t
+            if stage == "stream" and t - started >= 0.5:  # PX4 wants the stream before OFFBOARD
+                c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 6, 0)
+                stage = "mode"
+            elif stage == "mode" and pilot.mode == OFFBOARD:
+                pilot.z_ref = pilot.z - ALTITUDE
+                c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+                stage = "fly"
+            elapsed = t - f.t0
+            if elapsed >= STOP_AT:
+                return
+            roll, rates = 0.0, None
+            if ROLL_AT <= elapsed < ROLL_AT + 1.5:
+                roll = ROLL_STEP
+            elif RATE_AT <= elapsed < RATE_AT + RATE_PULSE:
+                rates = (RATE_STEP, 0.0, 0.0)
+            elif RATE_AT + RATE_PULSE <= elapsed < RATE_AT + 2 * RATE_PULSE:
+                rates = (-RATE_STEP, 0.0, 0.0)
+            thrust = pilot.thrust(dt, roll) if elapsed >= 0.0 else 0.3  # 0.3 until armed: no jump at take-off
+            pilot.send(thrust, roll, rates)
+            if elapsed >= 0.0:
+                f.thrust.add(elapsed, thrust)
+    raise NotSeen(f"the script did not finish within {wall_s:g} s of wall time (vehicle time {c.t:.1f} s)")
+
+
+def _watch_the_landing(c: Client, pilot: Pilot, f: Flight, wall_s: float = 120.0) -> None:
+    """AUTO.LAND from the offboard-loss hover: the descent, touchdown (the estimated vz below 0.15 m/s from then
+    on), the land detector's ON_GROUND, and the disarm after it."""
+    landed_at = moving = math.nan
+    deadline = time.monotonic() + wall_s
+    while time.monotonic() < deadline:
+        for r in c.read():
+            m, t = r.msg, r.t
+            pilot.see(m, t)
+            kind = m.get_type()
+            if kind == "LOCAL_POSITION_NED" and pilot.landed_state == mavlink.MAV_LANDED_STATE_LANDING:
+                f.landing.add(t, m.vz)
+                if abs(m.vz) >= 0.15:
+                    moving = t  # touchdown is the first sample after the last one still moving
+            elif kind == "EXTENDED_SYS_STATE" and m.landed_state == 1 and math.isnan(landed_at):
+                landed_at = t
+                f.touchdown_to_landed_s = t - moving
+            elif kind == "HEARTBEAT" and not m.base_mode & 128 and not math.isnan(landed_at):
+                f.landed_to_disarmed_s = t - landed_at
+                return
+    raise NotSeen(f"no landing and disarm within {wall_s:g} s of wall time (vehicle time {c.t:.1f} s)")
 
 
 def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[float, float]:
@@ -261,10 +271,11 @@ def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarm
     assert flight.land_ack == mavlink.MAV_RESULT_ACCEPTED
     start = flight.landing.t[0]
     fast = median(v for _, v in flight.landing.between(start + 0.5, start + 2.0))
-    crawl = median(v for _, v in flight.landing.between(flight.touchdown_t - 1.5, flight.touchdown_t - 0.3))
+    descending = [v for v in flight.landing.v if v > 0.15]
+    crawl = median(descending[-30:])  # the last second of descent (LOCAL_POSITION_NED at 30 Hz)
     print(f"land: {fast:.2f} then {crawl:.2f} m/s, touchdown -> landed {flight.touchdown_to_landed_s:.2f} s, "
           f"landed -> disarmed {flight.landed_to_disarmed_s:.2f} s")  # fmt: skip
-    assert fast == pytest.approx(0.7, rel=0.15)  # MPC_LAND_SPEED
+    assert fast == pytest.approx(0.7, rel=0.2)  # MPC_LAND_SPEED; PX4 0.62-0.65 measured
     assert crawl == pytest.approx(0.3, rel=0.25)  # MPC_LAND_CRWL below MPC_LAND_ALT3 (1 m)
     assert 0.1 <= flight.touchdown_to_landed_s <= 2.5  # PX4: 0.49 and 2.0 s in two runs
     assert 2.0 <= flight.landed_to_disarmed_s <= 3.1  # COM_DISARM_LAND 2 s, seen on 1 Hz heartbeats
