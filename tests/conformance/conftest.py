@@ -14,7 +14,7 @@ import contextlib
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,9 +40,9 @@ class Backend:
 
 
 @contextlib.contextmanager
-def _stub(instance: int) -> Iterator[None]:
+def _stub(instance: int, warmup: str) -> Iterator[None]:
     process = subprocess.Popen(
-        [sys.executable, "-m", "sitl_stub", "--instance", str(instance), "--speed", f"{SPEED:g}", "--warmup", "px4",
+        [sys.executable, "-m", "sitl_stub", "--instance", str(instance), "--speed", f"{SPEED:g}", "--warmup", warmup,
          "--gcs-port", "0", "--parent-pid", str(os.getpid())],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
@@ -55,11 +55,16 @@ def _stub(instance: int) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def booted(name: str, runtime: Runtime | None, folder: Path) -> Iterator[Backend]:
-    """A freshly started backend on the first free instance and a client connected to its onboard link; both
-    stopped (the vehicle by its PID) on exit."""
+def booted(
+    name: str, runtime: Runtime | None, folder: Path, params: Mapping[str, float] | None = None, warmup: str = "px4"
+) -> Iterator[Backend]:
+    """A freshly started backend on the first free instance (PX4 with ``params`` set from boot, the stub with
+    ``warmup``) and a client connected to its onboard link; both stopped (the vehicle by its PID) on exit."""
     instance = free_instance()
-    vehicle = _stub(instance) if runtime is None else running_px4(runtime, folder, instance=instance, speed=SPEED)
+    if runtime is None:
+        vehicle = _stub(instance, warmup)
+    else:
+        vehicle = running_px4(runtime, folder, instance=instance, params=params, speed=SPEED)
     with vehicle:
         client = Client(14540 + instance, instance + 1)
         try:
@@ -85,6 +90,10 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @pytest.fixture(scope="module", params=BACKENDS)
 def backend(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Backend]:
+    """The module's vehicle: PX4 with the module's ``PX4_PARAMS`` (default: stock), the stub with its
+    ``STUB_WARMUP`` (default: PX4's)."""
     runtime = request.getfixturevalue("px4_runtime") if request.param == "px4" else None
-    with booted(request.param, runtime, tmp_path_factory.mktemp(request.param)) as b:
+    params = getattr(request.module, "PX4_PARAMS", None)
+    warmup = getattr(request.module, "STUB_WARMUP", "px4")
+    with booted(request.param, runtime, tmp_path_factory.mktemp(request.param), params, warmup) as b:
         yield b

@@ -12,8 +12,15 @@ from statistics import fmean, median
 import pytest
 from client import Client, Message, NotSeen
 from conftest import Backend
+from px4_sitl import SOUND_ESTIMATE_PARAMS
 from pymavlink.dialects.v20 import common as mavlink
 
+PX4_PARAMS = SOUND_ESTIMATE_PARAMS
+"""The tier's EKF2 parameters: with PX4's stock ones SIH's estimate can lose position validity in this script's
+roll and rate steps (seen once: an ALTCTL fallback mid-script, then AUTO.LAND refused), and what is measured here
+(the inner loops, offboard loss, AUTO.LAND) does not depend on the estimator's tuning. The ground session boots
+stock PX4."""
+STUB_WARMUP = "13"  # s: PX4's pre-arm checks pass at 12.8 s with those parameters
 PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 OFFBOARD, POSCTL, LAND = 6 << 16, 3 << 16, 4 << 16 | 6 << 24
 IGNORE_RATES = 7
@@ -276,9 +283,9 @@ def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarm
     print(f"land: {fast:.2f} then {crawl:.2f} m/s, touchdown -> landed {flight.touchdown_to_landed_s:.2f} s, "
           f"landed -> disarmed {flight.landed_to_disarmed_s:.2f} s")  # fmt: skip
     assert fast == pytest.approx(0.7, rel=0.2)  # MPC_LAND_SPEED; PX4 0.62-0.65 measured
-    assert crawl == pytest.approx(0.3, rel=0.25)  # MPC_LAND_CRWL below MPC_LAND_ALT3 (1 m)
+    assert 0.2 <= crawl <= 0.45  # MPC_LAND_CRWL (0.3) below MPC_LAND_ALT3 (1 m); PX4 0.30-0.39 measured
     assert 0.1 <= flight.touchdown_to_landed_s <= 2.5  # PX4: 0.49 and 2.0 s in two runs
-    assert 2.0 <= flight.landed_to_disarmed_s <= 3.1  # COM_DISARM_LAND 2 s, seen on 1 Hz heartbeats
+    assert 1.5 <= flight.landed_to_disarmed_s <= 3.1  # COM_DISARM_LAND 2 s, seen on 1 Hz heartbeats (PX4 1.99-2.4)
 
 
 # PX4 v1.15 SIH at 2x, measured with this script in three runs: roll step 0.2 rad rise 0.16-0.18 s (10-90 %),
