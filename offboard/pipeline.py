@@ -1,6 +1,6 @@
 """One control step of a plan, from a vehicle state to the setpoint to send: sequencer -> controller -> setpoint.
 
-This is the whole data path of design.md between telemetry and SET_ATTITUDE_TARGET, with no I/O: the flight runner
+This is the whole data path between telemetry and SET_ATTITUDE_TARGET, with no I/O: the flight runner
 calls it on every fresh sample and ``offboard replay --rerun`` calls the very same code on recorded samples, so an
 unchanged controller reproduces its setpoints exactly.
 

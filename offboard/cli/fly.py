@@ -1,6 +1,6 @@
 """``offboard fly PLAN``: fly a plan against an autopilot (or the built-in simulator), log it, summarise it.
 
-Exit codes (design.md): 0 the plan completed; 1 the flight was aborted or a failsafe fired; 2 bad input.
+Exit codes: 0 the plan completed; 1 the flight was aborted or a failsafe fired; 2 bad input.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The flight summary (design.md's summary JSON), computed from what a log recorded: ``fly`` and ``replay`` both call
+"""The flight summary (docs/logs.md), computed from what a log recorded: ``fly`` and ``replay`` both call
 :func:`summarize`, so a live flight and its replay report the same numbers.
 
 Definitions (docs/logs.md has the event contract the runner follows):
@@ -19,7 +19,7 @@ Definitions (docs/logs.md has the event contract the runner follows):
   ``rms_position_error_truth_m`` and ``max_position_error_truth_m``, top level and per segment, over the same
   references as the position error, with the truth position linearly interpolated at the vehicle time of the state
   recorded just before each (samples outside the truth's time span are left out). The keys are absent without
-  truth, so a plain flight log's summary is exactly design.md's.
+  truth, so a plain flight log's summary has exactly the documented keys.
 """
 
 from __future__ import annotations
@@ -190,7 +190,7 @@ def summarize_records(
 
 
 def summarize(log: FlightLog) -> dict[str, Any]:
-    """The summary JSON of a flight log (complete or recovered), keys as in design.md, plus the errors against
+    """The summary JSON of a flight log (complete or recovered), keys as in docs/logs.md, plus the errors against
     ground truth when the log has it (a merged log: ``offboard log merge``)."""
     records = log.records(STATE, REFERENCE_TRAJECTORY, SETPOINT, EVENTS)
     return summarize_records(

@@ -37,7 +37,7 @@ CONTROL_MODE: dict[SegmentMode, ControlMode] = {
     "land": "position",
 }
 
-# PX4's SIH quadrotor, the default vehicle of the project (px4_mavlink.md §5): 1 kg, J = diag(0.025, 0.025, 0.030),
+# PX4's SIH quadrotor, the default vehicle of the project (docs/simulator.md): 1 kg, J = diag(0.025, 0.025, 0.030),
 # four 5 N rotors on 0.2 m moment arms, rotor drag torque 0.1 N m at 5 N (SIH_Q_MAX / SIH_T_MAX = 0.02 m), linear
 # drag 1 N per m/s (SIH_KDV).
 SIH_INERTIA: Vec3 = (0.025, 0.025, 0.030)
