@@ -593,6 +593,9 @@ from offboard.log.recorder import Recorder
 from offboard.state import RigidBodyState
 
 how, path = sys.argv[1], sys.argv[2]
+# Ctrl-C in a terminal raises KeyboardInterrupt; a program started from a background job (as CI may run the suite)
+# inherits SIGINT ignored, and would never see it.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 if how == "sigterm":
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # what the runner does: SIGTERM ends the flight
 rec = Recorder(path, flush_interval_s=0.2)

@@ -4,7 +4,8 @@ PX4's warm-up) and on ``px4`` (the runtime ``OFFBOARD_PX4_SITL`` names, with PX4
 The expectations are PX4 v1.15 SIH's behaviour as a MAVLink client sees it on the onboard link; where PX4 varies
 from run to run the test says by how much. Both backends run at :data:`SPEED` times real time, and every figure is
 read from the vehicle's own timestamps, so the speed and the machine's load change how long the suite takes, not
-what it measures. Each module boots one vehicle per backend (module scope), scripts one session on it in a fixture,
+what it measures (the stub runs at :data:`STUB_SPEED`). Each module boots one vehicle per backend (module scope),
+scripts one session on it in a fixture,
 and its tests assert on what the session saw.
 """
 
@@ -23,7 +24,8 @@ from client import Client
 from flight_helpers import stop_process
 from px4_sitl import Runtime, free_instance, running_px4
 
-SPEED = 2.0
+SPEED = 2.0  # PX4's lockstep factor (the real-PX4 tier's)
+STUB_SPEED = 4.0  # the stub keeps up at twice that, and the suite's stub half takes half the time
 BACKENDS = ["stub", pytest.param("px4", marks=pytest.mark.px4)]
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -42,8 +44,8 @@ class Backend:
 @contextlib.contextmanager
 def _stub(instance: int, warmup: str) -> Iterator[None]:
     process = subprocess.Popen(
-        [sys.executable, "-m", "sitl_stub", "--instance", str(instance), "--speed", f"{SPEED:g}", "--warmup", warmup,
-         "--gcs-port", "0", "--parent-pid", str(os.getpid())],
+        [sys.executable, "-m", "sitl_stub", "--instance", str(instance), "--speed", f"{STUB_SPEED:g}",
+         "--warmup", warmup, "--gcs-port", "0", "--parent-pid", str(os.getpid())],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,

@@ -256,7 +256,7 @@ def test_rate_step_response(flight: Flight, record_property):
     print(f"rate step: rise {rise:.3f} s, overshoot {overshoot:.3f}")
     record_property("rollrate_rise_s", rise)
     assert PX4_RATE_RISE_S[0] * 0.8 <= rise <= PX4_RATE_RISE_S[1] * 1.2
-    assert overshoot <= PX4_RATE_OVERSHOOT + 0.1
+    assert overshoot <= PX4_RATE_OVERSHOOT
 
 
 @pytest.mark.xfail_on_stub(reason="docs/fidelity.md: PX4 applies a switch to body rates within OFFBOARD ~0.15 s late")
@@ -282,9 +282,14 @@ def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarm
     crawl = median(descending[-30:])  # the last second of descent (LOCAL_POSITION_NED at 30 Hz)
     print(f"land: {fast:.2f} then {crawl:.2f} m/s, touchdown -> landed {flight.touchdown_to_landed_s:.2f} s, "
           f"landed -> disarmed {flight.landed_to_disarmed_s:.2f} s")  # fmt: skip
-    assert fast == pytest.approx(0.7, rel=0.2)  # MPC_LAND_SPEED; PX4 0.62-0.65 measured
-    assert 0.2 <= crawl <= 0.45  # MPC_LAND_CRWL (0.3) below MPC_LAND_ALT3 (1 m); PX4 0.30-0.39 measured
-    assert 0.1 <= flight.touchdown_to_landed_s <= 2.5  # PX4: 0.49 and 2.0 s in two runs
+    # MPC_LAND_SPEED (0.7) until PX4 judges itself within MPC_LAND_ALT3 (1 m) of the ground, then MPC_LAND_CRWL
+    # (0.3). Measured on PX4: 0.40-0.67 m/s in the descent's second and third seconds (the estimate's height above
+    # the ground varies), 0.30-0.39 m/s at the end.
+    assert 0.35 <= fast <= 0.85 and fast > crawl
+    assert 0.2 <= crawl <= 0.45
+    # PX4's estimated vz is noisy on the ground, so "touchdown" from MAVLink is rough (PX4: 0.0-2.1 s measured);
+    # the land detector must confirm within a few seconds of the last motion.
+    assert flight.touchdown_to_landed_s <= 3.5
     assert 1.5 <= flight.landed_to_disarmed_s <= 3.1  # COM_DISARM_LAND 2 s, seen on 1 Hz heartbeats (PX4 1.99-2.4)
 
 
@@ -292,5 +297,5 @@ def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarm
 # overshoot 0.09-0.11; body-rate step 1 rad/s rise 0.11-0.30 s, overshoot up to 0.10, acting 0.10-0.25 s after the
 # switch from attitude setpoints (the spread is PX4's own: its rate response arrives with its control-mode switch).
 PX4_ROLL_RISE_S, PX4_ROLL_OVERSHOOT = 0.17, 0.11
-PX4_RATE_RISE_S, PX4_RATE_OVERSHOOT = (0.11, 0.30), 0.1
+PX4_RATE_RISE_S, PX4_RATE_OVERSHOOT = (0.09, 0.30), 0.3  # PX4's rollspeed is noisy: overshoot 0.03-0.25 seen
 PX4_RATE_ONSET_S = (0.10, 0.25)
