@@ -133,8 +133,7 @@ class LockstepClock:
                     self._stop_stepping()
             else:
                 await self._real_time.end_tick(sync)
-                trying = time.monotonic() - self._answered_at < TRYING_S
-                if sync and not self._answered and self._patient and trying:
+                if sync and self._patient and not self._answered and self._trying():
                     await self._wait(TICK_S)
                 if sync:
                     self._streak = self._streak + 1 if self._answered else 0
@@ -160,6 +159,10 @@ class LockstepClock:
         await self._wait(self.grace)
         if not self._answered:
             self._stop_stepping()
+
+    def _trying(self) -> bool:
+        """The client has answered lately: it means to step."""
+        return time.monotonic() - self._answered_at < TRYING_S
 
     async def _wait(self, timeout: float) -> None:
         """Until the answer arrives or ``timeout`` s of wall time pass."""

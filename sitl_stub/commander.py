@@ -148,9 +148,9 @@ _AUTO_SUB_MODES = {
     10: Mode.AUTO_VTOL_TAKEOFF,
 }
 _MAIN_AUTO = 4
-# Modes that never run here: no mission, no follow target, no landing target, not a VTOL.
 _NEEDS_STICKS = frozenset({Mode.MANUAL, Mode.STABILIZED, Mode.ACRO, Mode.ALTCTL, Mode.POSCTL})
 """Modes that need manual control (PX4's ``mode_req_manual_control``): RC or a ground station's MANUAL_CONTROL."""
+# Modes that never run here: no mission, no follow target, no landing target, not a VTOL.
 _NEVER_RUNS = frozenset({Mode.AUTO_MISSION, Mode.AUTO_FOLLOW_TARGET, Mode.AUTO_PRECLAND, Mode.AUTO_VTOL_TAKEOFF})
 # mode_req_prevent_arming
 _PREVENTS_ARMING = frozenset(
@@ -221,7 +221,7 @@ class Settings:
     cruise_speed: float = 5.0  # MPC_XY_CRUISE, m/s
     rtl_return_altitude: float = 60.0  # RTL_RETURN_ALT, m above home
     manual_thrust: float = 0.5  # MPC_THR_HOVER: the collective of a centred throttle stick
-    manual_loss_timeout: float = 0.5  # COM_RC_LOSS_T, s: manual control (RC or joystick) is lost this long after
+    manual_loss_timeout: float = 0.5  # COM_RC_LOSS_T, s after the last MANUAL_CONTROL
 
 
 @dataclass(frozen=True, slots=True)
@@ -534,7 +534,7 @@ def _arm_disarm(c: Commander, p: tuple[float, ...], sample: Sample) -> Outcome:
         if c.armed:
             return c, Result.ACCEPTED, ()
         if not forced and not c.can_arm(sample.t):
-            return c, Result.TEMPORARILY_REJECTED, ((CRITICAL, _arming_refusal(c, sample.t)),)
+            return c, Result.TEMPORARILY_REJECTED, ((CRITICAL, _arming_refusal(c)),)
         return _arm(c, sample), Result.ACCEPTED, ((INFO, "Armed by external command\t"),)
     if not c.armed:
         return c, Result.ACCEPTED, ()
@@ -543,7 +543,7 @@ def _arm_disarm(c: Commander, p: tuple[float, ...], sample: Sample) -> Outcome:
     return _disarm(c), Result.ACCEPTED, ((INFO, "Disarmed by external command\t"),)
 
 
-def _arming_refusal(c: Commander, t: float) -> str:
+def _arming_refusal(c: Commander) -> str:
     """PX4 v1.15 gives one text for every failed pre-arm check (measured during the warm-up and in OFFBOARD with no
     setpoint stream); the reasons themselves go out as events."""
     if c.terminated:

@@ -63,7 +63,7 @@ class Tap(UdpProxy):
         self.greeted = False
 
     def down(self, data: bytes) -> bytes:
-        if not self.texts and self._vehicle is not None and not self.greeted:
+        if not self.greeted:
             # A ground station on this link (as QGroundControl behind a router): PX4 then sends it its STATUSTEXTs.
             self.greeted = True
             self.vehicle_side.sendto(gcs_heartbeat(), self._vehicle)

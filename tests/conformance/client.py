@@ -31,14 +31,17 @@ class Received:
     t: float
 
 
+_STAMPED_IN_USEC = frozenset({"HIGHRES_IMU", "ODOMETRY", "ALTITUDE", "ESTIMATOR_STATUS"})
+"""Telemetry stamped with the boot time in µs (SYSTEM_TIME's time_usec is UNIX time; it has time_boot_ms)."""
+
+
 def vehicle_time(msg: Message) -> float | None:
     """The vehicle's boot time a message carries (s), if it carries one."""
     boot_ms = getattr(msg, "time_boot_ms", None)
     if boot_ms is not None:
         return boot_ms * 1e-3
-    if msg.get_type() in ("HIGHRES_IMU", "ODOMETRY", "ALTITUDE", "SYSTEM_TIME", "ESTIMATOR_STATUS"):
-        usec = getattr(msg, "time_usec", None) if msg.get_type() != "SYSTEM_TIME" else None
-        return None if not usec else usec * 1e-6
+    if msg.get_type() in _STAMPED_IN_USEC:
+        return msg.time_usec * 1e-6 if msg.time_usec else None
     return None
 
 
