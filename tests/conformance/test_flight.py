@@ -54,8 +54,6 @@ class Flight:
     arm_ack: int = -1
     takeoff_s: float = math.nan  # arm -> EXTENDED_SYS_STATE IN_AIR
     thrust: Trace = field(default_factory=Trace)
-    z: Trace = field(default_factory=Trace)
-    vz: Trace = field(default_factory=Trace)
     roll: Trace = field(default_factory=Trace)
     rollspeed: Trace = field(default_factory=Trace)
     t0: float = 0.0  # vehicle time of arming in OFFBOARD
@@ -145,10 +143,9 @@ def test_take_off_is_detected_promptly(flight: Flight):
     assert 0.0 < flight.takeoff_s < 1.0  # PX4 0.17 s with 0.3 -> PID thrust
 
 
-def test_hover_thrust(flight: Flight, record_property):
+def test_hover_thrust(flight: Flight):
     held = flight.thrust.between(HOVER_FROM, ROLL_AT)
     hover = fmean(v for _, v in held)
-    record_property("hover_thrust", hover)
     print(f"hover thrust {hover:.4f}")
     assert hover == pytest.approx(0.49, abs=0.02)
 
@@ -166,9 +163,6 @@ def _record(f: Flight, m: Message, t: float) -> None:
     elif kind == "ATTITUDE":
         f.roll.add(t - f.t0, m.roll)
         f.rollspeed.add(t - f.t0, m.rollspeed)
-    elif kind == "LOCAL_POSITION_NED" and f.t0 < t:
-        f.z.add(t - f.t0, m.z)
-        f.vz.add(t - f.t0, m.vz)
 
 
 def _fly_the_script(c: Client, pilot: Pilot, f: Flight, wall_s: float = 120.0) -> None:
@@ -243,18 +237,16 @@ def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[f
     return t90 - t10, max(0.0, peak - 1.0)
 
 
-def test_attitude_step_response(flight: Flight, record_property):
+def test_attitude_step_response(flight: Flight):
     rise, overshoot = _step_response(flight.roll, ROLL_AT, ROLL_AT + 1.5, ROLL_STEP)
     print(f"roll step: rise {rise:.3f} s, overshoot {overshoot:.3f}")
-    record_property("roll_rise_s", rise)
     assert rise == pytest.approx(PX4_ROLL_RISE_S, rel=0.2)  # PX4 0.16-0.18 s
     assert overshoot <= PX4_ROLL_OVERSHOOT + 0.05
 
 
-def test_rate_step_response(flight: Flight, record_property):
+def test_rate_step_response(flight: Flight):
     rise, overshoot = _step_response(flight.rollspeed, RATE_AT, RATE_AT + RATE_PULSE, RATE_STEP)
     print(f"rate step: rise {rise:.3f} s, overshoot {overshoot:.3f}")
-    record_property("rollrate_rise_s", rise)
     assert PX4_RATE_RISE_S[0] * 0.8 <= rise <= PX4_RATE_RISE_S[1] * 1.2
     assert overshoot <= PX4_RATE_OVERSHOOT
 
