@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from offboard.reference import TrajectoryPoint
@@ -73,6 +73,10 @@ def test_time_allocation_meets_the_tighter_limit(points, vmax, amax):
 
 @relaxed
 @given(waypoints, gentle3, gentle3)
+# found by hypothesis: a start moving away from the first waypoint, which needs the first segment stretched alone
+@example(
+    points=[(0.0, 0.0, 0.0), (0.0, 0.0, 7.0), (0.0, 0.0, 0.0), (0.0, 4.0, 0.0)], v0=(1.0, -1.0, 1.0), a0=(0.0, 0.0, 1.0)
+)
 @pytest.mark.slow
 def test_moving_start_state_is_matched_and_limits_hold(points, v0, a0):
     start = TrajectoryPoint(x=(0.5, -0.5, 0.0), v=v0, a=a0, j=(1.0, 0.0, 0.0))

@@ -162,17 +162,25 @@ def _allocate(
     # A moving start breaks the self-similarity, and the reach of its acceleration grows with the segment times,
     # so stretching can make things worse: search a geometric grid outwards from the rest timing (longer
     # first), then bisect between the first feasible stretch and its infeasible neighbour nearer the rest timing.
-    def feasible(stretch: float) -> bool:
-        return ratio(_solve(P, D0, T * stretch), T * stretch) <= 1.0
+    # A start moving away from the first waypoint may need the first segment alone longer (room to turn round):
+    # the same search is repeated with it stretched further, a step at a time.
+    grid = (*range(0, 17), *range(-1, -9, -1))
+    for first in range(0, 9):
+        base = T.copy()
+        base[0] *= STRETCH_STEP**first
 
-    for k in (*range(0, 17), *range(-1, -9, -1)):
-        if feasible(STRETCH_STEP**k):
+        def feasible(stretch: float, base: np.ndarray = base) -> bool:
+            return ratio(_solve(P, D0, base * stretch), base * stretch) <= 1.0
+
+        k = next((k for k in grid if feasible(STRETCH_STEP**k)), None)
+        if k is not None:
             break
     else:
         raise ValueError(
             "no time allocation from this start state keeps within max_speed and max_accel "
             "(start at rest and use blend_from instead)"
         )
+    T = base
     good = STRETCH_STEP**k
     if k != 0:
         bad = good / STRETCH_STEP if k > 0 else good * STRETCH_STEP
