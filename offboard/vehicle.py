@@ -63,9 +63,12 @@ TELEMETRY_STREAMS: tuple[tuple[int, float], ...] = (
     (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0),
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
     (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0),
+    (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 50.0),
 )
 """(message id, Hz) asked of the autopilot. PX4 caps each stream at its topic's update rate, so 250 Hz means "as
-fast as you have it". HEARTBEAT (fixed 1 Hz; PX4 answers FAILED) and STATUSTEXT (sent on events) are not requested."""
+fast as you have it". HEARTBEAT (fixed 1 Hz; PX4 answers FAILED) and STATUSTEXT (sent on events) are not requested.
+HIL_STATE_QUATERNION is the simulator's ground truth in PX4 SITL (its GROUND_TRUTH stream) and in sitl_stub, kept
+in the log for the error against truth (:mod:`offboard.log.truth`); a real vehicle accepts it and sends nothing."""
 
 _STATUS_TEXT_CHUNK = 50  # STATUSTEXT.text length; a shorter chunk ends a multi-chunk text
 _TEXT_CHUNKS_MAX = 8  # chunks joined into one text at most (PX4's texts are up to 127 characters: 3 chunks)
@@ -220,6 +223,17 @@ class Vehicle:
                 result = "TIMEOUT"
             answers.append(StreamRequest(_message_name(message_id), message_id, rate_hz, result))
         return tuple(answers)
+
+    async def request_message(self, message_id: int) -> str:
+        """MAV_CMD_REQUEST_MESSAGE: the autopilot sends ``message_id`` once (PX4: before its ack). The answer's name
+        (ACCEPTED, a refusal, or TIMEOUT), not raised: what is asked for this way is kept in the log, not used."""
+        try:
+            ack = await self._send_command(
+                f"request {_message_name(message_id)}", mavlink.MAV_CMD_REQUEST_MESSAGE, (message_id,)
+            )
+        except CommandTimeout:
+            return "TIMEOUT"
+        return ack.result_name
 
     # -- commands -----------------------------------------------------------------------------------------------
 

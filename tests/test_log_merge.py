@@ -330,7 +330,7 @@ def test_replay_adds_the_error_against_truth(files: FlightFiles, tmp_path: Path,
     assert climb["rms_position_error_truth_m"] == s["rms_position_error_truth_m"]
     assert climb["max_position_error_truth_m"] == s["max_position_error_truth_m"]
     assert drift["rms_position_error_truth_m"] is None and drift["max_position_error_truth_m"] is None
-    assert "against PX4's ground truth" in stdout
+    assert "against the simulator's ground truth" in stdout
     # the same summary as the flight log's otherwise
     flight_json = tmp_path / "flight.json"
     assert run(["replay", str(files.flight), "--summary", str(flight_json)], capsys)[0] == 0

@@ -20,7 +20,7 @@ from offboard.state import RigidBodyState
 
 DESIGN_KEYS = ["completed", "plan", "vehicle_time_s", "wall_time_s", "rms_position_error_m", "max_position_error_m",
                "segments", "setpoints_sent", "setpoint_rate_hz", "loop_latency_ms", "failsafes", "log"]  # fmt: skip
-SEGMENT_KEYS = ["name", "mode", "duration_s", "rms_position_error_m", "max_position_error_m"]
+SEGMENT_KEYS = ["name", "mode", "duration_s", "rms_position_error_m", "max_position_error_m", "mean_thrust"]
 
 
 def _step(rec: Recorder, clock: ManualClock, k: int, x: tuple, x_d: tuple, segment: tuple | None = None) -> None:
@@ -31,7 +31,7 @@ def _step(rec: Recorder, clock: ManualClock, k: int, x: tuple, x_d: tuple, segme
         name, mode = segment
         rec.event(EventKind.SEGMENT_START, name, name=name, mode=mode)
     rec.reference(TrajectoryPoint(x=x_d), "any")
-    rec.setpoint(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, (k + 1) * 1e-4)
+    rec.setpoint(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.3 + 0.001 * k, (k + 1) * 1e-4)
 
 
 SEGMENT_STARTS = {0: ("takeoff", "velocity"), 50: ("hover", "position"), 150: ("line", "position")}
@@ -74,7 +74,9 @@ def test_the_keys_are_design_mds(summary: dict) -> None:
 def test_segments_durations_and_position_errors(summary: dict) -> None:
     takeoff, hover, line = summary["segments"]
     assert takeoff == {"name": "takeoff", "mode": "velocity", "duration_s": pytest.approx(0.2),
-                       "rms_position_error_m": None, "max_position_error_m": None}  # fmt: skip
+                       "rms_position_error_m": None, "max_position_error_m": None,
+                       "mean_thrust": pytest.approx(0.3 + 0.001 * 24.5)}  # fmt: skip
+    assert hover["mean_thrust"] == pytest.approx(0.3 + 0.001 * 99.5)  # steps 50..149
     assert (hover["name"], hover["mode"], hover["duration_s"]) == ("hover", "position", pytest.approx(0.4))
     assert hover["rms_position_error_m"] == pytest.approx(math.sqrt((0.1**2 + 0.3**2) / 2))
     assert hover["max_position_error_m"] == pytest.approx(0.3)

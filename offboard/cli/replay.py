@@ -23,7 +23,6 @@ from offboard.log.reader import FlightLog, open_log
 from offboard.log.schema import CONTROL, EVENTS, MAVLINK_IN, SETPOINT, STATE, LogError
 from offboard.log.summary import summarize
 from offboard.log.table import summary_table
-from offboard.log.ulog import TRUTH
 from offboard.plan.errors import PlanError
 from offboard.plan.load import load_plan
 from offboard.plan.model import Plan
@@ -101,8 +100,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         summary = summarize(log)
         print(summary_table(summary))
-        if "rms_position_error_truth_m" in summary:
-            print(_truth_line(summary))
         if args.rerun or gains or other_plan is not None:
             result = _rerun(log, other_plan, gains)
             summary["rerun"] = {**result.as_json(), "gains": gains, "plan_file": args.plan}
@@ -117,22 +114,6 @@ def run(args: argparse.Namespace) -> int:
     except (LogError, ReplayError, PlotError) as exc:
         raise UserError(str(exc)) from None
     return 0
-
-
-def _truth_line(summary: dict) -> str:
-    """The position errors against ground truth (a merged log), beside the table's errors against the estimate."""
-
-    def cm(value: float | None) -> str:
-        return "-" if value is None else f"{value * 100:.1f}"
-
-    rms, peak = summary["rms_position_error_truth_m"], summary["max_position_error_truth_m"]
-    segments = ", ".join(
-        f"{s['name']} {cm(s['rms_position_error_truth_m'])}/{cm(s['max_position_error_truth_m'])}"
-        for s in summary["segments"]
-        if s["rms_position_error_truth_m"] is not None
-    )
-    line = f"against PX4's ground truth ({TRUTH}): all position segments rms {cm(rms)} cm, max {cm(peak)} cm"
-    return line + (f"; rms/max cm: {segments}" if segments else "")
 
 
 def _stream_target(to: str | None, speed_text: str) -> tuple[LinkUrl | None, float]:

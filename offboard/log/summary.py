@@ -11,11 +11,14 @@ Definitions (docs/logs.md has the event contract the runner follows):
   have ``null`` errors; the top-level RMS and max are over all position segments together.
 - ``vehicle_time_s``: first to last recorded state, vehicle clock. ``wall_time_s``: first to last message, host
   clock.
+- A segment's ``mean_thrust``: the mean normalised thrust of the setpoints sent in it (``null`` with none), the
+  figure to hold against the vehicle's hover thrust in a hover.
 - ``setpoints_sent``: setpoint records; ``setpoint_rate_hz``: (n - 1) over the vehicle time from the first to the
   last, i.e. the rate the autopilot saw (``null`` with fewer than two).
 - ``loop_latency_ms``: percentiles of the recorded telemetry receive -> setpoint send times (linear interpolation).
 - ``completed``: a ``plan_completed`` event and no ``plan_aborted``. ``failsafes``: every ``failsafe`` event.
-- Against ground truth, when the log has it (``offboard log merge`` puts SIH's truth on ``/px4/truth``):
+- Against ground truth, when the log has it (``offboard log merge`` puts SIH's truth on ``/px4/truth``; without
+  that, the simulator's HIL_STATE_QUATERNION in the received datagrams, :mod:`offboard.log.truth`):
   ``rms_position_error_truth_m`` and ``max_position_error_truth_m``, top level and per segment, over the same
   references as the position error, with the truth position linearly interpolated at the vehicle time of the state
   recorded just before each (samples outside the truth's time span are left out). The keys are absent without
@@ -45,6 +48,7 @@ from offboard.log.schema import (
     SetpointRecord,
     StateRecord,
 )
+from offboard.log.truth import mavlink_truth
 from offboard.log.ulog import TruthTrack, read_truth
 from offboard.reference import TrajectoryPoint
 
@@ -75,6 +79,8 @@ class _Segment:
     # (vehicle time of the state, x_d) of each error sample, kept only when there is a truth to compare with
     samples: list[tuple[float, float, float, float]] = field(default_factory=list)
     truth_squared_errors: list[float] = field(default_factory=list)
+    thrust_sum: float = 0.0
+    thrust_count: int = 0
 
     def as_json(self, t_last: float, truth: bool) -> dict[str, Any]:
         end = self.t_end if self.t_end is not None else t_last
@@ -86,6 +92,7 @@ class _Segment:
             "duration_s": max(0.0, end - self.t_start),
             "rms_position_error_m": rms,
             "max_position_error_m": peak,
+            "mean_thrust": self.thrust_sum / self.thrust_count if self.thrust_count else None,
         }
         if truth:
             rms, peak = _rms_max(self.truth_squared_errors) if position else (None, None)
@@ -139,8 +146,11 @@ def summarize_records(
                     current.squared_errors.append((x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 + (x[2] - xd[2]) ** 2)
                     if truth is not None:
                         current.samples.append((t_last, *xd))
-            case SetpointRecord(t=t, latency_s=latency):
+            case SetpointRecord(t=t, thrust=thrust, latency_s=latency):
                 setpoint_times.append(t)
+                if current is not None and math.isfinite(thrust):
+                    current.thrust_sum += thrust
+                    current.thrust_count += 1
                 if math.isfinite(latency):
                     latencies_s.append(latency)
             case EventRecord(t=t, kind=kind, text=text, fields=fields):
@@ -194,7 +204,11 @@ def summarize(log: FlightLog) -> dict[str, Any]:
     ground truth when the log has it (a merged log: ``offboard log merge``)."""
     records = log.records(STATE, REFERENCE_TRAJECTORY, SETPOINT, EVENTS)
     return summarize_records(
-        records, plan=log.plan, log=str(log.path), wall_time_s=log.duration_s, truth=read_truth(log)
+        records,
+        plan=log.plan,
+        log=str(log.path),
+        wall_time_s=log.duration_s,
+        truth=read_truth(log) or mavlink_truth(log),
     )
 
 

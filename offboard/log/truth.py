@@ -1,0 +1,79 @@
+"""The ground truth a flight log holds in its MAVLink datagrams: HIL_STATE_QUATERNION, which PX4 SITL sends on
+request from its simulator's truth (its GROUND_TRUTH stream; ``sitl_stub`` does the same), carried into the
+estimator's local frame through the EKF origin the autopilot gave in GPS_GLOBAL_ORIGIN.
+
+The app asks for both (the stream with the telemetry, the origin once the estimate has settled) and the recorder
+keeps every datagram, so the truth needs no channel of its own: :func:`mavlink_truth` finds it in ``/mavlink/in``.
+A real vehicle has no truth and sends neither; the log then has none and the summary no truth keys.
+
+Frames: north and east are PX4's azimuthal equidistant projection of the truth's latitude and longitude about the
+EKF origin; down is the origin's altitude minus the truth's (``offboard log merge`` does the same with the ULog's
+origins), so the error against truth includes the estimator's own error, the height of its origin included.
+HIL_STATE_QUATERNION carries no time (PX4 v1.15 leaves time_usec 0): each sample takes the vehicle time of the
+states the app recorded around its arrival, interpolated on the log clock, and samples outside the recorded states
+are left out.
+"""
+
+from __future__ import annotations
+
+import base64
+from collections.abc import Iterable
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.log.reader import FlightLog
+from offboard.log.schema import MAVLINK_IN, STATE
+from offboard.log.ulog import TruthTrack, project
+
+_NAMES = (b"HIL_STATE_QUATERNION", b"GPS_GLOBAL_ORIGIN")
+
+
+def _parse(data: bytes, parser: mavlink.MAVLink) -> list[mavlink.MAVLink_message]:
+    try:
+        return parser.parse_buffer(data) or []
+    except mavlink.MAVError:
+        return []
+
+
+def truth_track(datagrams: Iterable[tuple[int, bytes]], states: Iterable[tuple[int, float]]) -> TruthTrack | None:
+    """The truth in ``datagrams`` ((log time ns, bytes), in order) on the vehicle clock of ``states`` ((log time
+    ns, vehicle time s) of the recorded states); None without truth or origin. The vehicle is the system that sent
+    the first GPS_GLOBAL_ORIGIN (the app asks its own autopilot alone for it), so other systems' truth on a shared
+    link is left out."""
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    system: int | None = None
+    origin: tuple[float, float, float] | None = None
+    rows: list[tuple[float, ...]] = []
+    for t_ns, data in datagrams:
+        for msg in _parse(data, parser):
+            kind = msg.get_type()
+            if kind == "GPS_GLOBAL_ORIGIN" and system in (None, msg.get_srcSystem()):
+                system = msg.get_srcSystem()
+                origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            elif kind == "HIL_STATE_QUATERNION" and origin is not None and msg.get_srcSystem() == system:
+                north, east = project(np.float64(origin[0]), np.float64(origin[1]), msg.lat * 1e-7, msg.lon * 1e-7)
+                rows.append((t_ns, float(north), float(east), origin[2] - msg.alt * 1e-3))
+    clock = np.asarray(list(states), float).reshape(-1, 2)
+    if not rows or len(clock) < 2:
+        return None
+    r = np.asarray(rows, float)
+    r = r[(r[:, 0] >= clock[0, 0]) & (r[:, 0] <= clock[-1, 0])]
+    if not len(r):
+        return None
+    return TruthTrack(np.interp(r[:, 0], clock[:, 0], clock[:, 1]), r[:, 1:4])
+
+
+def mavlink_truth(log: FlightLog) -> TruthTrack | None:
+    """The truth in a flight log's received datagrams (:func:`truth_track`), or None if it has none."""
+    if log.channels.get(MAVLINK_IN) is None:
+        return None
+    datagrams: list[tuple[int, bytes]] = []
+    states: list[tuple[int, float]] = []
+    for message in log.messages(MAVLINK_IN, STATE):
+        if message.topic == STATE:
+            states.append((message.log_time_ns, float(message.json()["t"])))
+        elif any(name in message.data for name in _NAMES):  # the frame names are in the record's JSON
+            datagrams.append((message.log_time_ns, base64.b64decode(message.json()["data"])))
+    return truth_track(datagrams, states) if datagrams else None
