@@ -35,6 +35,8 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from offboard.estimate import PositionSample, SettleCriteria, unsettled
 from offboard.failsafe import (
     GroundWatch,
@@ -186,6 +188,8 @@ class Flight:
                 self.progress(f"autopilot answered {s.result} to {s.message} at {s.rate_hz:g} Hz")
         if not await self._until(self._wait_settled(deadline)):
             return await self._finish()
+        # the EKF's origin, for the ground truth's frame (offboard.log.truth); valid once the estimate has settled
+        await self._until(v.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
         self._ready = True
         await self._until(self._prestream_done.wait())
         if self._outcome.done():
@@ -248,6 +252,8 @@ class Flight:
             return await self._landed()
         self._expect(None)
         if kind == "done":
+            if not v.armed:
+                return self._completed(f"{reason}: landed and disarmed")
             if v.extended_sys_state is not None and v.extended_sys_state.landed == "ON_GROUND":
                 self.progress("plan done: on the ground, disarming")
                 with contextlib.suppress(CommandRefused):
@@ -371,9 +377,26 @@ class Flight:
         self._seen_expected |= hb.mode == expected
         self._seen_armed |= hb.armed
         if expected == "OFFBOARD" and self._seen_armed and not hb.armed:
+            if self._descent_landed():
+                # PX4 disarms a landed vehicle in any mode (COM_DISARM_LAND): the plan's descent is on the ground
+                # before its estimate has reached the take-off height (on SIH the height estimate can be 0.3 m off).
+                self.phase = "passive"
+                self._end("done", "the descent touched down: the autopilot's land detector disarmed")
+                return
             self._take_over("the autopilot was disarmed", hb.mode, hb.armed)
         elif self._seen_expected and hb.mode != expected:
             self._take_over(f"the autopilot left {expected} for {hb.mode}", hb.mode, hb.armed)
+
+    def _descent_landed(self) -> bool:
+        """The plan is in its final descent (a land segment flown by the app) and the autopilot says on ground."""
+        pipeline, ess = self.pipeline, self.vehicle.extended_sys_state
+        active = pipeline.sequencer.active if pipeline is not None else None
+        return (
+            active is not None
+            and isinstance(active.segment.reference, LandRef)
+            and ess is not None
+            and ess.landed == "ON_GROUND"
+        )
 
     def _take_over(self, what: str, mode: str, armed: bool) -> None:
         """Someone else has the vehicle: stop at once, command nothing from here, say who as far as MAVLink tells."""
