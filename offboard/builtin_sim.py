@@ -53,6 +53,7 @@ class BuiltinSimulator:
         signing_key: bytes | None = None,
         instance: int | None = None,
         gcs_port: int | None = None,
+        perfect_state: bool = False,
     ) -> None:
         self.args = ["--port", str(port), "--local-port", "0", "--speed", speed, "--seed", str(seed)]
         self.args += ["--parent-pid", str(os.getpid())]
@@ -64,6 +65,8 @@ class BuiltinSimulator:
             self.args += ["--instance", str(instance)]
         if gcs_port is not None:
             self.args += ["--gcs-port", str(gcs_port)]
+        if perfect_state:
+            self.args.append("--perfect-state")
         self._signing_key = signing_key
         self.process: asyncio.subprocess.Process | None = None
         self.local_port: int | None = None

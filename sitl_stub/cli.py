@@ -2,7 +2,7 @@
 
     sitl-stub [--instance N] [--port 14540+N] [--local-port 14580+N] [--gcs-port 14550] [--gcs-local-port 18570+N]
               [--speed 1|max|FACTOR] [--idle-speed FACTOR] [--vehicle FILE] [--seed N] [--warmup S|px4]
-              [--failsafe-at T:hold|rtl|land] [--estimator] [--signing-key HEX | --signing-key-file FILE]
+              [--failsafe-at T:hold|rtl|land] [--perfect-state] [--signing-key HEX | --signing-key-file FILE]
               [--parent-pid PID]
               [--loss P] [--latency MS] [--jitter MS] [--duplicate P] [--reorder P] [--corrupt P]
 
@@ -20,8 +20,9 @@ SIGTERM stops it cleanly with exit 0.
 took here). ``--failsafe-at T:KIND`` (repeatable) makes a PX4 failsafe switch the armed vehicle to Hold, Return or
 Land at simulated time T s. ``--parent-pid PID`` ties the simulator to the process that started it: it exits within
 a second of that process's death, however it dies (Linux: ``PR_SET_PDEATHSIG``; elsewhere, and as a check,
-``getppid`` polling), and at once if PID is not its parent any more when it starts. ``--estimator`` reports an
-estimate with PX4 EKF2-like errors instead of the truth (docs/simulator.md).
+``getppid`` polling), and at once if PID is not its parent any more when it starts. The telemetry reports an
+estimate with PX4 EKF2-like errors (the vehicle file's ``[estimator]``); ``--perfect-state`` reports the truth
+instead, for tests of a controller alone (docs/simulator.md).
 
 Each link-fault option is ``V`` for both directions or ``UP,DOWN`` (uplink: client to vehicle), drawn from
 ``--seed``; times are simulated milliseconds (docs/faults.md). The signing key is 64 hex digits; other users of the
@@ -217,9 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="at simulated time T s a failsafe switches the armed vehicle to KIND: hold, rtl or land (repeatable)",
     )
     parser.add_argument(
-        "--estimator",
+        "--perfect-state",
         action="store_true",
-        help="report an estimate with PX4 EKF2-like errors (the vehicle file's [estimator], enabled)",
+        help="report the true state, not an estimate with PX4 EKF2-like errors (the vehicle file's [estimator])",
     )
     parser.add_argument(
         "--parent-pid", type=_pid, metavar="PID", help="exit within a second of process PID (the parent) dying"
@@ -352,8 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         except VehicleFileError as e:
             print(f"{PROG}: {e}", file=sys.stderr)
             return 2
-    if args.estimator:
-        vehicle = dataclasses.replace(vehicle, estimator=dataclasses.replace(vehicle.estimator, enabled=True))
+    if args.perfect_state:
+        vehicle = dataclasses.replace(vehicle, estimator=dataclasses.replace(vehicle.estimator, enabled=False))
     sim = Simulator(
         port=ports.port,
         local_port=ports.local_port,

@@ -15,9 +15,10 @@ are ignored); REQUEST_MESSAGE sends the message *before* its ACCEPTED; SET_MESSA
 HEARTBEAT or an unknown message; commands neither the mavlink module nor the commander know are UNSUPPORTED.
 TIMESYNC requests (``tc1 == 0``) are answered with the vehicle's time, PING requests (target 0/0) echoed.
 
-Each control tick the commander runs on the plant's state, chooses the plant's command, the telemetry due goes out
-(of the estimate, :mod:`sitl_stub.estimator`, when the vehicle's estimator is enabled; the truth otherwise), and
-the physics advances one tick; :mod:`sitl_stub.clock` paces the ticks. Messages are handled as they arrive,
+Each control tick the commander runs on the estimate (:mod:`sitl_stub.estimator`; the truth with the estimator
+off), as PX4's modes do, and chooses the plant's command, whose position setpoints are moved by the estimate's
+error so that the plant's controller, which holds the truth, flies the estimate; the telemetry due goes out (of
+the estimate), and the physics advances one tick; :mod:`sitl_stub.clock` paces the ticks. Messages are handled as they arrive,
 against the state at the current tick. docs/simulator.md describes the warm-up, the links and the estimator.
 
 Only messages addressed to the vehicle act (PX4's rule): SET_ATTITUDE_TARGET, SET_MODE and the parameter protocol
@@ -49,7 +50,7 @@ from sitl_stub.estimator import Estimator
 from sitl_stub.faults import ChannelStats, DuplexFaults
 from sitl_stub.geo import GeoOrigin
 from sitl_stub.mavlink_io import DEFAULT_FLOOD_LIMIT, Endpoint, FloodLimit, LinkCounters
-from sitl_stub.plant import Plant
+from sitl_stub.plant import Plant, PositionCommand
 from sitl_stub.rigid_body import BodyState
 from sitl_stub.signing import LinkSigning
 from sitl_stub.vehicle import VehicleConfig
@@ -428,6 +429,8 @@ class Simulator:
             notices += more
         self._commander = c
         command = commander.plant_command(c, sample)
+        if self._estimator is not None and isinstance(command, PositionCommand):
+            command = _on_the_estimate(command, self._estimator)
         if command is not plant.command:
             plant.set_command(command)
         if self._estimator is not None:
@@ -459,15 +462,17 @@ class Simulator:
         return endpoint.take_marked()
 
     def _sample(self) -> Sample:
-        p = self._plant
-        s = p.state
-        return Sample(self._time_us * 1e-6, s.p, s.v, s.q, p.on_ground, p.attitude_setpoint_q, p.thrust_setpoint)
+        """What the commander sees: the estimate's position and velocity (as PX4's modes do), the true contact."""
+        p, e = self._plant, self.estimate
+        return Sample(self._time_us * 1e-6, e.p, e.v, e.q, p.on_ground, p.attitude_setpoint_q, p.thrust_setpoint)
 
     def _telemetry(self) -> streams.Telemetry:
         p = self._plant
         return streams.Telemetry(
             self._time_us,
             self.estimate,
+            p.state,
+            p.acceleration_ned,
             p.specific_force_frd,
             self._commander,
             p.attitude_setpoint_q,
@@ -702,3 +707,15 @@ class Simulator:
                 self._plant = Plant(config, self.seed, initial_state=self._plant.state)
         self._fwdextsp = self._params.get("MAV_FWDEXTSP") != 0.0
         self._failure_injection = self._params.get("SYS_FAILURE_EN") != 0.0
+
+
+def _on_the_estimate(command: PositionCommand, estimator: Estimator) -> PositionCommand:
+    """PX4's position controller holds the *estimate* on the setpoint; the plant's controller holds the truth, so
+    the setpoint is moved by the estimate's error (velocity feed-forward likewise, NaN meaning none)."""
+    dp, dv = estimator.position_error, estimator.velocity_error
+    p, v = command.position, command.velocity
+    return PositionCommand(
+        (p[0] - dp[0], p[1] - dp[1], p[2] - dp[2]),
+        tuple((0.0 if x != x else x) - d for x, d in zip(v, dv, strict=True)),  # type: ignore[arg-type]
+        command.yaw,
+    )

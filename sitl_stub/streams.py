@@ -4,8 +4,9 @@ built from the simulator's state at one control tick.
 Rates follow ``Mavlink::configure_streams_to_default`` for MAVLINK_MODE_ONBOARD and what a real v1.15 SIH SITL sent
 with no requests (ATTITUDE 100 Hz; ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, HIGHRES_IMU 50; LOCAL_POSITION_NED,
 ODOMETRY 30; ATTITUDE_TARGET, ALTITUDE, VFR_HUD, TIMESYNC 10; SYS_STATUS, EXTENDED_SYS_STATE 5; SYSTEM_TIME 1;
-HOME_POSITION, BATTERY_STATUS 0.5; HEARTBEAT 1 Hz, fixed). GPS_RAW_INT and AUTOPILOT_VERSION exist but are off until
-asked for (REQUEST_MESSAGE or SET_MESSAGE_INTERVAL). Contents follow PX4's ``streams/*.hpp``; notably ODOMETRY is
+HOME_POSITION, BATTERY_STATUS 0.5; HEARTBEAT 1 Hz, fixed). GPS_RAW_INT, AUTOPILOT_VERSION, GPS_GLOBAL_ORIGIN and
+HIL_STATE_QUATERNION (the ground truth, PX4's GROUND_TRUTH stream of SIH's truth) exist but are off until asked
+for (REQUEST_MESSAGE or SET_MESSAGE_INTERVAL). Contents follow PX4's ``streams/*.hpp``; notably ODOMETRY is
 in LOCAL_NED with NED velocity, HIGHRES_IMU.abs_pressure is in Pa as v1.15 writes it, and ATTITUDE_TARGET always
 has type_mask 0 with ``q`` zero until there has been an attitude setpoint.
 
@@ -83,12 +84,14 @@ _MAX_INTERVAL_US = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
 
 @dataclass(frozen=True, slots=True)
 class Telemetry:
-    """What the vehicle reports at one tick: time since boot (µs), the estimate (the true state unless the vehicle's
-    estimator is enabled), the IMU's specific force, the commander, the controllers' setpoints, the frame origin,
-    and how many times the estimate has been reset."""
+    """What the vehicle reports at one tick: time since boot (µs), the estimate (the true state when the vehicle's
+    estimator is off), the truth and its acceleration, the IMU's specific force, the commander, the controllers'
+    setpoints, the frame origin, and how many times the estimate has been reset."""
 
     time_us: int
     state: BodyState
+    truth: BodyState
+    truth_acceleration: Vec3
     specific_force: Vec3
     commander: Commander
     attitude_setpoint: Quat
@@ -298,6 +301,15 @@ def home_position(t: Telemetry) -> mavlink.MAVLink_message:
     )
 
 
+def gps_global_origin(t: Telemetry) -> mavlink.MAVLink_message:
+    """The local frame's origin, which the estimate and the truth (HIL_STATE_QUATERNION) share here; PX4 sends its
+    EKF2's on request only."""
+    o = t.origin
+    return mavlink.MAVLink_gps_global_origin_message(
+        round(o.lat * 1e7), round(o.lon * 1e7), round(o.alt * 1000.0), t.time_us
+    )
+
+
 def battery_status(t: Telemetry) -> mavlink.MAVLink_message:
     cells = (CELL_VOLTAGE_MV,) * BATTERY_CELLS + (65535,) * (10 - BATTERY_CELLS)
     return mavlink.MAVLink_battery_status_message(
@@ -316,6 +328,38 @@ def battery_status(t: Telemetry) -> mavlink.MAVLink_message:
         0,
         0,
     )
+
+
+def hil_state_quaternion(t: Telemetry) -> mavlink.MAVLink_message:
+    """PX4's GROUND_TRUTH stream (``streams/HIL_STATE_QUATERNION.hpp``: SIH's ``*_groundtruth`` topics), off until
+    requested. As PX4 v1.15 fills it: no time_usec (0), velocities in cm/s, the acceleration in whole m/s² (PX4
+    casts ``vehicle_local_position.ax`` to the int16 field unscaled, not to mG), no airspeed."""
+    s = t.truth
+    lat, lon, alt = t.origin.to_global(*s.p)
+    v, a = s.v, t.truth_acceleration
+    return mavlink.MAVLink_hil_state_quaternion_message(
+        0,
+        s.q,
+        s.w[0],
+        s.w[1],
+        s.w[2],
+        int(lat * 1e7),
+        int(lon * 1e7),
+        int(alt * 1000.0),
+        _int16(v[0] * 100.0),
+        _int16(v[1] * 100.0),
+        _int16(v[2] * 100.0),
+        0,
+        0,
+        _int16(a[0]),
+        _int16(a[1]),
+        _int16(a[2]),
+    )
+
+
+def _int16(x: float) -> int:
+    """C's float to int16_t conversion as PX4 does it: toward zero, clamped (the overflow is undefined in C)."""
+    return max(-32768, min(32767, int(x)))
 
 
 def autopilot_version(t: Telemetry) -> mavlink.MAVLink_message:
@@ -353,6 +397,8 @@ STREAMS: tuple[Stream, ...] = (
     Stream(mavlink.MAVLINK_MSG_ID_VFR_HUD, 10.0, 4.0, vfr_hud),
     Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0, 50.0, attitude_target),
     Stream(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0, 0.0, autopilot_version),
+    Stream(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 0.0, 0.0, hil_state_quaternion),
+    Stream(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0.0, 0.0, gps_global_origin),
     Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0, 50.0, attitude),
     Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0, 50.0, attitude_quaternion),
 )

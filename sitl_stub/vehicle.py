@@ -130,14 +130,19 @@ class Wind:
 
 @dataclass(frozen=True, slots=True)
 class Estimator:
-    """What PX4's EKF2 makes of the truth, as the telemetry reports it (:mod:`sitl_stub.estimator`); off by default,
-    when the telemetry is the truth. Values from a PX4 v1.15 SIH SITL standing still (docs/simulator.md)."""
+    """What PX4's EKF2 makes of the truth, as the telemetry reports it (:mod:`sitl_stub.estimator`); on by default.
+    ``enabled = false`` (or ``sitl-stub --perfect-state``) reports the truth. Values fitted to a PX4 v1.15 SIH SITL
+    (the PX4 tier's EKF2 parameters) hovering, its estimate against SIH's ground truth (docs/simulator.md)."""
 
-    enabled: bool = False
+    enabled: bool = True
     startup_offset_std: Vec3 = (5.0, 5.0, 1.0)  # m per NED axis: the estimate before GPS fusion (reset at warm-up end)
-    position_noise_std: float = 0.02  # m per axis, white per tick
-    velocity_noise_std: float = 0.02  # m/s per axis, white per tick
-    vertical_bias_std: float = 0.3  # m: the slow wander of the height estimate (Gauss-Markov)
+    position_error_std: Vec3 = (0.045, 0.065, 0.07)  # m per NED axis: the position error, Gauss-Markov
+    position_error_time_constant: float = field(default=1.3, metadata=_POSITIVE)  # s
+    velocity_error_std: Vec3 = (0.06, 0.13, 0.1)  # m/s per NED axis: the velocity error, apart from the position's
+    velocity_error_time_constant: float = field(default=0.9, metadata=_POSITIVE)  # s
+    position_noise_std: float = 0.001  # m per axis, white per tick
+    velocity_noise_std: float = 0.003  # m/s per axis, white per tick
+    vertical_bias_std: float = 0.2  # m: the slow wander of the height estimate (Gauss-Markov)
     vertical_bias_time_constant: float = field(default=20.0, metadata=_POSITIVE)  # s
 
 

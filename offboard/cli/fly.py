@@ -77,6 +77,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0, help="built-in simulator only: random seed (default 0)")
     p.add_argument("--vehicle", metavar="FILE", type=Path, help="built-in simulator only: vehicle TOML file")
+    p.add_argument(
+        "--perfect-state",
+        action="store_true",
+        help="built-in simulator only: report the true state instead of its PX4 EKF2-like estimate (to measure the "
+        "controller alone)",
+    )
     p.add_argument("--log", metavar="FILE.mcap", type=Path, help="flight log (default: logs/PLAN-TIME.mcap)")
     p.add_argument("--summary", metavar="FILE.json", type=Path, help="also write the summary as JSON")
     keys = p.add_mutually_exclusive_group()
@@ -102,8 +108,10 @@ def run(args: argparse.Namespace) -> int:
     plan = _load(args.plan)
     if args.connect is not None:
         _check_url(args.connect, "")
-        if args.speed != "1" or args.vehicle is not None:
-            raise UserError("--speed and --vehicle set up the built-in simulator: drop them with --connect")
+        if args.speed != "1" or args.vehicle is not None or args.perfect_state:
+            raise UserError(
+                "--speed, --vehicle and --perfect-state set up the built-in simulator: drop them with --connect"
+            )
         if args.instance is not None:
             raise UserError("--instance sets up the built-in simulator: drop it with --connect (or use --sysid)")
     elif args.speed not in ("1", "max"):
@@ -118,7 +126,13 @@ def run(args: argparse.Namespace) -> int:
         if url in forward[:i]:
             raise UserError(f"--forward {url} is given twice")
     link_options = _link_options(_sysid(args.sysid) if instance is None else instance + 1, forward)
-    simulator = {"speed": args.speed, "seed": args.seed, "vehicle": args.vehicle, "instance": instance}
+    simulator = {
+        "speed": args.speed,
+        "seed": args.seed,
+        "vehicle": args.vehicle,
+        "instance": instance,
+        "perfect_state": args.perfect_state,
+    }
     if args.vehicle is not None:
         _check_vehicle(args.vehicle)
     if not args.armable_timeout > 0:
@@ -280,7 +294,7 @@ async def _builtin(
     simulator: dict[str, Any],
 ) -> tuple[MavlinkLink, Vehicle]:
     """Listen on a free loopback port first, then start the simulator sending there, as PX4 sends to 14540.
-    ``simulator`` holds :class:`BuiltinSimulator`'s options (speed, seed, vehicle, instance)."""
+    ``simulator`` holds :class:`BuiltinSimulator`'s options (speed, seed, vehicle, instance, perfect_state)."""
     link = MavlinkLink("udpin://127.0.0.1:0", on_frame=recorder.frame, signing_key=signing_key, **link_options)
     await link.start()
     stack.push_async_callback(link.close)
