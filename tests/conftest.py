@@ -25,6 +25,7 @@ SLOW_MODULES = frozenset(
         "test_fly_failsafes",
         "test_fly_faults",
         "test_fly_takeover",
+        "test_fly_twin",
         "test_hover_estimator_flight",
         "test_link_stream",
         "test_replay",  # its fixtures fly

@@ -52,7 +52,8 @@ def _assert_only_system(log: Path, sysid: int) -> None:
 
 
 def _stub(instance: int, app_port: int, stderr: Path) -> subprocess.Popen:
-    command = [sys.executable, "-m", "sitl_stub", "--speed", "max", "--instance", str(instance)]
+    # the truth: a vehicle left on the ground then reads exactly zero, whoever's traffic the app took
+    command = [sys.executable, "-m", "sitl_stub", "--speed", "max", "--instance", str(instance), "--perfect-state"]
     command += ["--local-port", "0", "--port", str(app_port)]
     with stderr.open("w") as err:
         return subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)

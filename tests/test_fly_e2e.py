@@ -1,5 +1,9 @@
 """End to end: every sample plan flown by the real ``offboard fly`` against the built-in simulator in lockstep, over
-loopback UDP on ephemeral ports, with both outputs; the summary (computed from the MCAP log) is what is judged."""
+loopback UDP on ephemeral ports, with both outputs; the summary (computed from the MCAP log) is what is judged.
+
+These measure the controller alone, so the simulator reports its true state (``--perfect-state``); its ground
+truth (HIL_STATE_QUATERNION, in the log) must then give the same errors as the state the app flew on, which checks
+the truth's frame and timing. tests/test_fly_twin.py flies with the simulator's estimator, as against PX4."""
 
 from __future__ import annotations
 
@@ -21,12 +25,14 @@ SURVEY_RMS_M, SURVEY_SEGMENT_MAX_M = 0.008, 0.03  # small_survey measured 0.38 c
 @pytest.mark.parametrize("output", ["attitude", "rates"])
 @pytest.mark.parametrize("plan", sorted(RMS_LIMIT_M))
 def test_sample_plan_flies_within_its_error_budget(tmp_path, plan, output):
-    flown = fly(tmp_path, PLANS / f"{plan}.toml", "--speed", "max", "--output", output)
+    flown = fly(tmp_path, PLANS / f"{plan}.toml", "--speed", "max", "--output", output, "--perfect-state")
     assert flown.returncode == 0, flown.stderr[-2000:]
     s = flown.summary
     assert s is not None and s["completed"] is True
     assert s["failsafes"] == []
     assert s["rms_position_error_m"] < RMS_LIMIT_M[plan], s["segments"]
+    # the truth is the state here, up to its encoding (1e-7 degrees: about 1 cm north, 0.8 cm east)
+    assert s["rms_position_error_truth_m"] == pytest.approx(s["rms_position_error_m"], abs=0.006)
     for seg in s["segments"]:
         if seg["max_position_error_m"] is not None:
             assert seg["max_position_error_m"] < SEGMENT_MAX_M[plan], seg
@@ -37,7 +43,7 @@ def test_sample_plan_flies_within_its_error_budget(tmp_path, plan, output):
 def test_qgc_mission_flies_to_completion(tmp_path):
     """A QGroundControl survey: flightplans/survey.plan with its legs shrunk to 0.3 (tests/plans/small_survey.plan,
     every item type kept: 105 s of flight instead of 289). The full survey is flown on real PX4 (tests/px4/)."""
-    flown = fly(tmp_path, Path(__file__).parent / "plans" / "small_survey.plan", "--speed", "max")
+    flown = fly(tmp_path, Path(__file__).parent / "plans" / "small_survey.plan", "--speed", "max", "--perfect-state")
     assert flown.returncode == 0, flown.stderr[-2000:]
     assert flown.summary is not None and flown.summary["completed"] is True
     assert flown.summary["rms_position_error_m"] < SURVEY_RMS_M

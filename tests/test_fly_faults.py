@@ -138,7 +138,8 @@ def _app_until(tmp_path: Path, app_port: int, line: str) -> tuple[subprocess.Pop
 @pytest.mark.parametrize("plan", ["hover", "circle"])
 def test_a_plan_flies_through_loss_latency_and_jitter_within_its_bound(tmp_path, plan):
     app_port = free_port()
-    stub = _stub(app_port, "--speed", BAD_LINK_SPEED[plan], "--seed", "1", *BAD_LINK)
+    # the truth, so the bound measures what the bad link costs the controller
+    stub = _stub(app_port, "--speed", BAD_LINK_SPEED[plan], "--seed", "1", "--perfect-state", *BAD_LINK)
     try:
         flown = _fly_connected(tmp_path, plan, app_port)
     finally:

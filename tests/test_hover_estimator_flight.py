@@ -38,7 +38,8 @@ def heavy(tmp_path_factory: pytest.TempPathFactory) -> HeavyFlight:
     tmp = tmp_path_factory.mktemp("heavy")
     vehicle = tmp / "heavy.toml"
     vehicle.write_text(HEAVY_VEHICLE)
-    flown = fly(tmp, PLANS / "hover.toml", "--speed", "max", "--vehicle", str(vehicle))
+    # the truth, so the hover-thrust estimate is judged against the vehicle's, not against the estimate's noise
+    flown = fly(tmp, PLANS / "hover.toml", "--speed", "max", "--vehicle", str(vehicle), "--perfect-state")
     assert flown.returncode == 0, flown.stderr[-2000:]
     log = open_log(flown.log)
     ends = [e.t for e in log.records(EVENTS) if e.kind == "segment_end" and e.fields["name"] == "hold"]

@@ -464,12 +464,23 @@ class GroundStation(threading.Thread):
 
 @pytest.fixture
 def stub_bridge(request):
-    """A bridge of the kind the test is parametrised with, and sitl_stub in lockstep sending to it; both stopped
-    (the stub by its PID) when the test ends, whatever happened."""
+    """A bridge of the kind the test is parametrised with, and sitl_stub in lockstep sending to it (reporting the
+    truth, so the hover's error measures the link); both stopped (the stub by its PID) when the test ends."""
     bridge = StreamBridge(request.param)
     bridge.start()
     stub = subprocess.Popen(
-        [sys.executable, "-m", "sitl_stub", "--port", str(bridge.stub_port), "--local-port", "0", "--speed", "max"],
+        [
+            sys.executable,
+            "-m",
+            "sitl_stub",
+            "--port",
+            str(bridge.stub_port),
+            "--local-port",
+            "0",
+            "--speed",
+            "max",
+            "--perfect-state",
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )

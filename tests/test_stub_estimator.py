@@ -1,5 +1,6 @@
-"""sitl_stub's estimate errors (``[estimator]``): off by default; on, a seeded start-up offset that resets onto the
-truth at the end of the warm-up (counted in ODOMETRY.reset_counter), white noise and a slowly wandering height.
+"""sitl_stub's estimate errors (``[estimator]``), on by default: a seeded start-up offset that resets onto the truth
+at the end of the warm-up (counted in ODOMETRY.reset_counter), correlated position and velocity errors apart from
+each other, white noise and a slowly wandering height; ``--perfect-state`` reports the truth.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import statistics
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 from test_stub_pymavlink import is_type, stub
 
 from sitl_stub import cli
@@ -23,8 +25,8 @@ ON = EstimatorConfig(enabled=True)
 STILL = BodyState()
 
 
-def test_off_by_default():
-    assert not VehicleConfig().estimator.enabled
+def test_on_by_default():
+    assert VehicleConfig().estimator.enabled
 
 
 def test_startup_offset_is_seeded_and_reset_once_at_the_end_of_warm_up():
@@ -49,17 +51,42 @@ def test_no_warm_up_no_offset_and_no_reset():
     assert est.reset_counter == 0
 
 
-def test_noise_and_vertical_wander_have_the_configured_size():
-    est = Estimator(ON, seed=1, ready_at=0.0)
-    samples = [est.step(float(k), STILL) for k in range(20_000)]  # 1 Hz over 1000 correlation times
-    biases = [s.p[2] for s in samples]
-    assert 0.25 < statistics.pstdev(biases) < 0.35  # vertical_bias_std 0.3 m (plus 0.02 m of noise)
+def _autocorrelation(x: list[float], lag: int) -> float:
+    m = statistics.fmean(x)
+    d = [v - m for v in x]
+    return sum(a * b for a, b in zip(d, d[lag:], strict=False)) / sum(v * v for v in d)
+
+
+def test_errors_have_the_configured_size_and_correlation():
+    config = dataclasses.replace(ON, vertical_bias_std=0.0)
+    est = Estimator(config, seed=1, ready_at=0.0)
+    dt = 0.1
+    samples = [est.step(k * dt, STILL) for k in range(40_000)]  # 4000 s: over 3000 correlation times
+    for axis in range(3):
+        p = [s.p[axis] for s in samples]
+        v = [s.v[axis] for s in samples]
+        sp = math.hypot(config.position_error_std[axis], config.position_noise_std)
+        sv = math.hypot(config.velocity_error_std[axis], config.velocity_noise_std)
+        assert 0.93 * sp < statistics.pstdev(p) < 1.07 * sp
+        assert 0.93 * sv < statistics.pstdev(v) < 1.07 * sv
+        # Gauss-Markov: correlation exp(-lag/tau) one time constant apart
+        lag = round(config.position_error_time_constant / dt)
+        assert 0.3 < _autocorrelation(p, lag) < 0.44
+        lag = round(config.velocity_error_time_constant / dt)
+        assert 0.3 < _autocorrelation(v, lag) < 0.44
+        # the velocity error is not the position error's rate: the two are uncorrelated
+        assert abs(statistics.correlation(p, v)) < 0.05
+
+
+def test_the_height_wanders_slowly():
+    config = dataclasses.replace(ON, position_error_std=(0.0, 0.0, 0.0), position_noise_std=0.0)
+    est = Estimator(config, seed=1, ready_at=0.0)
+    biases = [est.step(float(k), STILL).p[2] for k in range(20_000)]  # 1 Hz over 1000 correlation times
+    assert 0.9 * config.vertical_bias_std < statistics.pstdev(biases) < 1.1 * config.vertical_bias_std
     assert abs(statistics.fmean(biases)) < 0.05
-    assert 0.018 < statistics.pstdev(s.p[0] for s in samples) < 0.022  # position_noise_std
-    assert 0.018 < statistics.pstdev(s.v[2] for s in samples) < 0.022  # velocity_noise_std
-    # slow: a second apart, the height error has barely moved (0.3 m std over 20 s correlation: 0.075 m mean step)
+    # slow: a second apart, the height error has barely moved (0.2 m std over 20 s correlation: 0.05 m mean step)
     steps = [abs(b - a) for a, b in itertools.pairwise(biases)]
-    assert statistics.fmean(steps) < 0.1
+    assert statistics.fmean(steps) < 0.07
 
 
 def test_attitude_and_rates_are_reported_true():
@@ -89,12 +116,33 @@ async def test_on_the_wire_the_estimate_jumps_onto_the_truth_and_odometry_counts
 
 def test_vehicle_file_table_and_cli_switch(tmp_path: Path):
     good = tmp_path / "est.toml"
-    good.write_text("[estimator]\nenabled = true\nvertical_bias_std = 0.5\n")
+    good.write_text("[estimator]\nenabled = false\nvertical_bias_std = 0.5\n")
     config = load_vehicle(good).estimator
-    assert config.enabled and config.vertical_bias_std == 0.5 and config.startup_offset_std == (5.0, 5.0, 1.0)
+    assert not config.enabled and config.vertical_bias_std == 0.5 and config.startup_offset_std == (5.0, 5.0, 1.0)
     bad = tmp_path / "bad.toml"
     bad.write_text("[estimator]\nenabled = 1\n")
     with pytest.raises(VehicleFileError, match=r"estimator\.enabled: expected true or false, got int$"):
         load_vehicle(bad)
-    assert cli.build_parser().parse_args(["--estimator"]).estimator
-    assert not cli.build_parser().parse_args([]).estimator
+    assert cli.build_parser().parse_args(["--perfect-state"]).perfect_state
+    assert not cli.build_parser().parse_args([]).perfect_state
+
+
+async def test_the_truth_on_request_as_px4s_ground_truth_stream_and_the_estimate_beside_it():
+    """HIL_STATE_QUATERNION (off until asked for, as on PX4) carries the plant's truth with PX4's encoding (no
+    time, cm/s, whole m/s²), in the frame of GPS_GLOBAL_ORIGIN; the estimate differs from it unless perfect."""
+    for perfect in (False, True):
+        vehicle = VehicleConfig(estimator=dataclasses.replace(ON, enabled=not perfect))
+        async with stub(10.0, vehicle=vehicle, warmup=0.0, seed=2) as (sim, client):
+            client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+            origin, _ = await client.receive(is_type("GPS_GLOBAL_ORIGIN"))
+            assert (origin.latitude, origin.longitude, origin.altitude) == (454671160, -737578370, 32340)
+            _, before = await client.receive(is_type("LOCAL_POSITION_NED"))
+            assert not any(m.get_type() == "HIL_STATE_QUATERNION" for m in before)  # off by default
+            client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20_000)
+            await client.receive(lambda m: m.get_type() == "COMMAND_ACK" and m.result == 0)
+            truth, _ = await client.receive(is_type("HIL_STATE_QUATERNION"))
+            position, _ = await client.receive(is_type("LOCAL_POSITION_NED"))
+            assert truth.time_usec == 0 and list(truth.attitude_quaternion) == [1.0, 0.0, 0.0, 0.0]
+            assert (truth.lat, truth.lon, truth.alt, truth.vx, truth.zacc) == (454671160, -737578370, 32340, 0, 0)
+            off = math.dist((position.x, position.y, position.z), sim.plant.state.p)
+            assert off == 0.0 if perfect else off > 1e-3

@@ -1,6 +1,7 @@
-"""In the air: auto-disarm, offboard entry, take-off detection, hover thrust, attitude and body-rate step responses,
-offboard loss and AUTO.LAND, flown by a small altitude-hold pilot that answers every ATTITUDE_QUATERNION (so the
-same script flies the same flight at any wall-clock pace). One session per backend (``flight``)."""
+"""In the air: auto-disarm, offboard entry, take-off detection, hover thrust, the estimate against the ground truth,
+attitude and body-rate step responses, offboard loss and AUTO.LAND, flown by a small altitude-hold pilot that
+answers every ATTITUDE_QUATERNION (so the same script flies the same flight at any wall-clock pace). One session
+per backend (``flight``)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,14 @@ import time
 from dataclasses import dataclass, field
 from statistics import fmean, median
 
+import numpy as np
 import pytest
 from client import Client, Message, NotSeen
 from conftest import Backend
 from px4_sitl import SOUND_ESTIMATE_PARAMS
 from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.log.ulog import project
 
 PX4_PARAMS = SOUND_ESTIMATE_PARAMS
 """The tier's EKF2 parameters: with PX4's stock ones SIH's estimate can lose position validity in this script's
@@ -31,6 +35,7 @@ RATE_STEP = 1.0  # rad/s
 RATE_PULSE = 0.4  # s: the step, then as long the other way, back to level
 # The script, in vehicle seconds after arming in OFFBOARD.
 HOVER_FROM, ROLL_AT, RATE_AT, STOP_AT = 8.0, 14.0, 17.5, 20.0
+ESTIMATE_FROM = 3.0  # the estimate is compared with the truth from here to ROLL_AT: the climb and the hover
 
 
 @dataclass
@@ -63,6 +68,9 @@ class Flight:
     landing: Trace = field(default_factory=Trace)  # vz while LANDING
     touchdown_to_landed_s: float = math.nan
     landed_to_disarmed_s: float = math.nan
+    origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m)
+    estimate: list[tuple[float, ...]] = field(default_factory=list)  # (t, x, y, z, vx, vy, vz) in the estimate window
+    truth: list[tuple[float, ...]] = field(default_factory=list)  # (t, lat, lon, alt, vx, vy, vz) in the same window
 
 
 class Pilot:
@@ -112,6 +120,12 @@ def flight(backend: Backend) -> Flight:
     armed_at = c.t
     f.auto_disarm_s = c.wait("HEARTBEAT", 60.0, lambda m: not m.base_mode & 128).t - armed_at
     c.collect(1.0)
+    # The ground truth (PX4's GROUND_TRUTH stream of SIH's truth) and the EKF origin it is compared in.
+    c.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+    origin = c.wait("GPS_GLOBAL_ORIGIN", 10.0).msg
+    f.origin = (origin.latitude * 1e-7, origin.longitude * 1e-7, origin.altitude * 1e-3)
+    truth_rate = c.ask(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20_000)
+    assert truth_rate.result == mavlink.MAV_RESULT_ACCEPTED
 
     _fly_the_script(c, pilot, f)
 
@@ -163,6 +177,11 @@ def _record(f: Flight, m: Message, t: float) -> None:
     elif kind == "ATTITUDE":
         f.roll.add(t - f.t0, m.roll)
         f.rollspeed.add(t - f.t0, m.rollspeed)
+    elif ESTIMATE_FROM <= t - f.t0 < ROLL_AT:
+        if kind == "LOCAL_POSITION_NED":
+            f.estimate.append((t, m.x, m.y, m.z, m.vx, m.vy, m.vz))
+        elif kind == "HIL_STATE_QUATERNION":
+            f.truth.append((t, m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, m.vx * 0.01, m.vy * 0.01, m.vz * 0.01))
 
 
 def _fly_the_script(c: Client, pilot: Pilot, f: Flight, wall_s: float = 120.0) -> None:
@@ -235,6 +254,42 @@ def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[f
     t90 = next(t for t, v in samples if (v - start) / span >= 0.9)
     peak = max((v - start) / span for _, v in samples)
     return t90 - t10, max(0.0, peak - 1.0)
+
+
+PX4_ESTIMATE_ERRORS = {"position horizontal": 0.051, "position down": 0.087, "velocity horizontal": 0.110,
+                       "velocity down": 0.093}  # fmt: skip
+"""RMS of PX4's estimate minus SIH's truth (m, m/s; horizontal: north and east pooled; each less its mean),
+climbing and hovering with the tier's EKF2 parameters: the mean of three flights on PX4 v1.15 SIH (the app's hover
+and circle, this script). From one flight to the next PX4's figures move by up to 2x (north position 0.023-0.060
+m, east velocity 0.10-0.17 m/s), hence :data:`ESTIMATE_FACTOR`."""
+ESTIMATE_FACTOR = 2.0
+
+
+def estimate_errors(f: Flight) -> dict[str, float]:
+    """RMS of estimate minus truth, less its mean, over the estimate window: the truth (HIL_STATE_QUATERNION)
+    carried into the EKF origin's frame and interpolated at the estimate's times."""
+    assert f.origin is not None and len(f.estimate) > 100 and len(f.truth) > 100, (len(f.estimate), len(f.truth))
+    est, tru = np.asarray(f.estimate), np.asarray(f.truth)
+    lat0, lon0, alt0 = f.origin
+    north, east = project(np.float64(lat0), np.float64(lon0), tru[:, 1], tru[:, 2])
+    truth = np.column_stack([north, east, alt0 - tru[:, 3], tru[:, 4:7]])
+    inside = (est[:, 0] >= tru[0, 0]) & (est[:, 0] <= tru[-1, 0])
+    at = est[inside, 0]
+    errors = est[inside, 1:] - np.column_stack([np.interp(at, tru[:, 0], truth[:, k]) for k in range(6)])
+    var = errors.var(axis=0)
+    return {
+        "position horizontal": float(np.sqrt(var[:2].mean())),
+        "position down": float(np.sqrt(var[2])),
+        "velocity horizontal": float(np.sqrt(var[3:5].mean())),
+        "velocity down": float(np.sqrt(var[5])),
+    }
+
+
+def test_the_estimate_errs_from_the_truth_as_px4s_does(flight: Flight):
+    errors = estimate_errors(flight)
+    print("estimate - truth: " + ", ".join(f"{k} {v:.3f}" for k, v in errors.items()))
+    for name, px4 in PX4_ESTIMATE_ERRORS.items():
+        assert px4 / ESTIMATE_FACTOR <= errors[name] <= px4 * ESTIMATE_FACTOR, (name, errors[name], px4)
 
 
 def test_attitude_step_response(flight: Flight):

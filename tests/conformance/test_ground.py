@@ -4,6 +4,8 @@ expectations are PX4 v1.15 SIH's, measured (docs/fidelity.md has the table)."""
 
 from __future__ import annotations
 
+import itertools
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -44,6 +46,7 @@ class Ground:
     interval_rates: dict[int, float] = field(default_factory=dict)
     reported_interval: Message | None = None
     modes: dict[str, tuple[int, int, int, int]] = field(default_factory=dict)  # result, base, custom, status
+    odometry: list[tuple[float, float, float, float, int]] = field(default_factory=list)  # t, x, y, z, resets
 
 
 def _command(g: Ground, b: Backend, name: str, command: int, *params: float, linger_s: float = 0.0) -> list[Received]:
@@ -90,9 +93,16 @@ def ground(backend: Backend) -> Ground:
     c.heartbeat()
     c.collect(1.5)
     _command(g, backend, "arm before ready, as a ground station", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
-    ready = c.wait("SYS_STATUS", 120.0, lambda m: m.onboard_control_sensors_health & PREARM)
+    ready, waited = c.until(
+        lambda r: r.msg.get_type() == "SYS_STATUS" and r.msg.onboard_control_sensors_health & PREARM, 120.0, "ready"
+    )
     g.ready_t, g.ready_status = ready.t, ready.msg
     g.ready = c.collect(4.0)
+    g.odometry = [
+        (r.t, r.msg.x, r.msg.y, r.msg.z, r.msg.reset_counter)
+        for r in (*waited, *g.ready)
+        if r.msg.get_type() == "ODOMETRY"
+    ]
     for interval_us in (50_000, -1, 0):
         _command(g, backend, f"interval {interval_us}", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, interval_us)
         g.interval_rates[interval_us] = rates(c.collect(3.0)).get("ATTITUDE", 0.0)
@@ -151,6 +161,18 @@ def test_ready_after_the_estimator_warm_up(ground: Ground):
     assert (hb.base_mode, hb.custom_mode, hb.system_status) == (29, LOITER, STANDBY)
     landed = [r.msg.landed_state for r in ground.ready if r.msg.get_type() == "EXTENDED_SYS_STATE"]
     assert set(landed) == {mavlink.MAV_LANDED_STATE_ON_GROUND}
+
+
+def test_the_estimate_jumps_and_counts_a_reset_as_gps_is_fused_before_ready(ground: Ground):
+    """Until GPS is fused the estimate dead-reckons away; at fusion it resets onto GPS, a jump of metres in one
+    sample that ODOMETRY.reset_counter counts (PX4 v1.15 SIH, stock: 75 m, the counter 3 -> 7, 4 s before ready)."""
+    odometry = [o for o in ground.odometry if ground.ready_t - 8.0 <= o[0] <= ground.ready_t + 1.0]
+    assert len(odometry) > 100
+    jump, at = max((math.dist(a[1:4], b[1:4]), b[0]) for a, b in itertools.pairwise(odometry))
+    counted = [b[0] for a, b in itertools.pairwise(odometry) if b[4] != a[4]]
+    print(f"estimate jump {jump:.2f} m at {at - ground.ready_t:+.2f} s from ready; resets at {counted}")
+    assert jump > 0.5
+    assert any(abs(t - at) <= 0.2 for t in counted)  # the jump is a counted reset
 
 
 def test_streams_once_ready(ground: Ground):

@@ -6,6 +6,9 @@ Gates are on PX4's estimate (what the app flies on), against PX4's own position 
 position + velocity + acceleration setpoints at 50 Hz (hover 27 cm RMS / 36 cm max, circle 47-64 / 77-102 cm,
 figure-8 46-58 cm, helix 43 cm): the app must do at least as well. PX4's ULog is merged into the flight's log and
 the error against SIH's ground truth is reported beside it, and gated for the hover (PX4's own: 78-82 cm).
+
+The stub as PX4's twin: hover, circle and figure-8 are flown again on ``sitl_stub`` with its estimator (as a user
+gets it), and its tracking error must be within 25 % of PX4's, its mean hover thrust within 2 %.
 """
 
 from __future__ import annotations
@@ -17,9 +20,11 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from statistics import fmean
 from typing import Any
 
 import pytest
+from flight_helpers import fly
 from px4_sitl import SOUND_ESTIMATE_PARAMS, TIER_SPEED, Px4, Runtime, running_px4
 
 from offboard.log.reader import open_log
@@ -120,18 +125,62 @@ def heading_lost(log: Path) -> float | None:
     return worst if worst > HEADING_LOST_RAD else None
 
 
-@pytest.mark.timeout(2 * FLIGHT_TIMEOUT_S + 240)
+TWIN_PLANS = ("hover.toml", "circle.toml", "figure8.toml")
+TWIN_SEEDS = (0, 1)
+TWIN_TOLERANCE = 0.25  # relative, on the RMS error against the estimate
+THRUST_TOLERANCE = 0.02  # relative, on the hover's mean thrust
+
+
+def _stub_flights(tmp_path: Path, plan: str, output: str) -> list[dict[str, Any]]:
+    """``plan`` flown on the built-in simulator as a user gets it (its estimator on), once per seed."""
+    summaries = []
+    for seed in TWIN_SEEDS:
+        folder = tmp_path / f"stub{seed}"
+        folder.mkdir()
+        flown = fly(folder, PLANS / plan, "--speed", "max", "--output", output, "--seed", str(seed))
+        assert flown.returncode == 0 and flown.summary is not None, flown.stderr[-2000:]
+        summaries.append(flown.summary)
+    return summaries
+
+
+def _hold_thrust(summary: dict[str, Any]) -> float:
+    return next(s["mean_thrust"] for s in summary["segments"] if s["name"] in ("hold", "hover"))
+
+
+@pytest.mark.timeout(3 * FLIGHT_TIMEOUT_S + 240)
 @pytest.mark.parametrize("plan", list(FLIGHTS))
 def test_plan_flies_on_px4_within_its_gates(plan: str, px4_runtime: Runtime, tmp_path: Path, report) -> None:
     output, gate = FLIGHTS[plan]
-    fly_and_gate(px4_runtime, tmp_path, report, plan, gate, "--output", output)
+    px4 = [fly_and_gate(px4_runtime, tmp_path / "px4_1", report, plan, gate, "--output", output)]
+    if plan not in TWIN_PLANS:
+        return
+    stub = _stub_flights(tmp_path, plan, output)
+    stub_rms = fmean(s["rms_position_error_m"] for s in stub)
+    stub_thrust = fmean(_hold_thrust(s) for s in stub)
+
+    def px4_figures() -> tuple[float, float]:
+        return fmean(s["rms_position_error_m"] for s in px4), fmean(_hold_thrust(s) for s in px4)
+
+    rms, thrust = px4_figures()
+    if abs(stub_rms - rms) > TWIN_TOLERANCE * rms:
+        # PX4's own figure moves by 20-40 % from one boot to the next (its estimate differs each time): one more
+        # PX4 flight, and the stub is held to the mean of the two.
+        report("twin: PX4 flown again", f"stub {_cm(stub_rms)} against PX4 {_cm(rms)}")
+        px4.append(fly_and_gate(px4_runtime, tmp_path / "px4_2", report, plan, gate, "--output", output))
+        rms, thrust = px4_figures()
+    report("twin: RMS stub / PX4", f"{_cm(stub_rms)} / {_cm(rms)} ({stub_rms / rms - 1:+.0%})")
+    report("twin: hover thrust stub / PX4", f"{stub_thrust:.4f} / {thrust:.4f} ({stub_thrust / thrust - 1:+.1%})")
+    assert abs(stub_rms - rms) <= TWIN_TOLERANCE * rms
+    assert abs(stub_thrust - thrust) <= THRUST_TOLERANCE * thrust
 
 
 def fly_and_gate(
     runtime: Runtime, tmp_path: Path, report, plan: str, gate: Gate, *extra: str, stock: bool = False
-) -> None:
+) -> dict[str, Any]:
     """Fly ``plan`` to completion on a fresh PX4 (the tier's, or ``stock``), merge PX4's ULog, report both figures
-    and hold them to ``gate``; once more if PX4's estimate lost its heading in flight (:data:`HEADING_LOST_RAD`)."""
+    and hold them to ``gate``; once more if PX4's estimate lost its heading in flight (:data:`HEADING_LOST_RAD`).
+    The flight's summary."""
+    tmp_path.mkdir(exist_ok=True)
     for attempt in (1, 2):
         folder = tmp_path / f"attempt{attempt}"
         folder.mkdir()
@@ -155,6 +204,7 @@ def fly_and_gate(
     assert s["max_position_error_m"] <= gate.max
     if gate.truth_rms is not None:
         assert truth["rms_position_error_truth_m"] <= gate.truth_rms
+    return s
 
 
 @pytest.mark.timeout(2 * FLIGHT_TIMEOUT_S + 240)
