@@ -11,8 +11,11 @@ suite on the stub and on PX4. Tests that fly whole flights or run a simulator fo
 from __future__ import annotations
 
 import os
+import subprocess
+from collections.abc import Callable, Iterator
 
 import pytest
+from flight_helpers import stop_process
 from px4_sitl import ENV_VAR, SKIP_REASON, Runtime, RuntimeNotFound, find_runtime
 
 SLOW_MODULES = frozenset(
@@ -54,3 +57,22 @@ def px4_runtime() -> Runtime:
         return find_runtime(spec)
     except RuntimeNotFound as exc:
         pytest.fail(str(exc))
+
+
+@pytest.fixture
+def started() -> Iterator[Callable[[subprocess.Popen], subprocess.Popen]]:
+    """Hands each process the test starts to ``started(process)``; when the test ends, passed or failed (an assert,
+    a timeout, an exception), every one still running is stopped by its PID and its pipes are closed, so that a
+    failing test leaves no app or simulator behind."""
+    processes: list[subprocess.Popen] = []
+
+    def take(process: subprocess.Popen) -> subprocess.Popen:
+        processes.append(process)
+        return process
+
+    yield take
+    for process in reversed(processes):  # the app before the simulator it flies
+        stop_process(process)
+        for stream in (process.stdin, process.stdout, process.stderr):
+            if stream is not None:
+                stream.close()

@@ -126,11 +126,30 @@ def test_frames_are_found_whole_between_garbage(parts):
     assert bad == sum(1 for _, junk in cleaned if junk)
 
 
-@given(st.binary(max_size=2000))
-def test_random_bytes_split_without_error(data):
+def _frame_length(frame: bytes) -> int:
+    """The length a MAVLink frame's header gives it: MAVLink 2 header 10, MAVLink 1 header 6, payload, CRC 2, and
+    a MAVLink 2 signature 13 when the signed flag is set."""
+    if frame[0] == 0xFD:
+        return 10 + frame[1] + 2 + (13 if frame[2] & 0x01 else 0)
+    return 6 + frame[1] + 2
+
+
+@given(st.one_of(st.binary(max_size=2000), st.lists(st.sampled_from(REAL_FRAMES) | st.binary(max_size=40))))
+def test_random_bytes_split_into_whole_frames_and_counted_stretches_of_garbage(data):
+    if isinstance(data, list):  # real frames among random bytes, which may cut or swallow them
+        data = b"".join(data)
     frames, bad = split_frames(data)
-    assert sum(len(f) for f in frames) <= len(data)
-    assert bad >= 0
+    # The frames are pieces of the datagram, in order and apart, each as long as its own header says, starting at
+    # a start marker; the stretches around them (before, between, after) are what ``bad`` counts.
+    at, gaps = 0, 0
+    for frame in frames:
+        start = data.find(frame, at)
+        assert start >= 0 and frame[0] in (0xFD, 0xFE) and len(frame) == _frame_length(frame)
+        gaps += start > at
+        at = start + len(frame)
+    gaps += at < len(data)
+    assert bad == gaps
+    assert (bad == 0) == (sum(len(f) for f in frames) == len(data))
 
 
 # -- datagrams at a live link ----------------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from offboard.link.signing import MessageSigning, SigningKeyError, parse_key_hex
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.log.reader import open_log
 from offboard.log.schema import MAVLINK_IN, MAVLINK_OUT
-from offboard.vehicle import Vehicle
+from offboard.vehicle import TELEMETRY_STREAMS, Vehicle
 from sitl_stub.simulator import Simulator
 
 pytestmark = pytest.mark.timeout(60)
@@ -230,7 +230,7 @@ async def test_the_simulator_with_the_same_key_flies_and_with_another_one_is_nev
     ):
         vehicle = Vehicle(link)
         await vehicle.wait_heartbeat(5)
-        assert [a.result for a in await vehicle.request_telemetry()] == ["ACCEPTED"] * 5
+        assert [a.result for a in await vehicle.request_telemetry()] == ["ACCEPTED"] * len(TELEMETRY_STREAMS)
         samples = vehicle.samples()
         assert (await samples.get()).state.t > 0
         await vehicle.set_mode("OFFBOARD")

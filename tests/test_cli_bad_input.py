@@ -9,6 +9,7 @@ never appears in the message.
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -19,8 +20,10 @@ from flight_helpers import PLANS
 from offboard.cli import main
 
 PLAN = str(PLANS / "hover.toml")
-KEY = "9f" * 32
 EXPECTED_KEY = "expected 64 hex digits (32 bytes)"
+# A usable key (64 hex digits, not all zeros) that is no pattern, so any stretch of it in a message is a leak.
+REAL_KEY = "3b7e151628aed2a6abf7158809cf4f3c762e7160f38b4da56a784d9045190cfe"
+LEAK_DIGITS = 8  # a stretch of this many of a key's digits in a message counts as showing it
 
 
 def _files(tmp: Path) -> dict[str, Path]:
@@ -110,6 +113,24 @@ def _resolve(args: list[str], files: dict[str, Path], tmp: Path) -> list[str]:
     return [one(a) for a in args]
 
 
+def _keys_given(args: list[str]) -> list[str]:
+    """The key text each case hands the CLI: the --signing-key value, or the text of the --signing-key-file."""
+    keys = []
+    for option, value in itertools.pairwise(args):
+        if option == "--signing-key":
+            keys.append(value)
+        elif option == "--signing-key-file" and Path(value).is_file():
+            keys.append(Path(value).read_bytes().decode("ascii", "replace"))
+    return ["".join(key.split()) for key in keys if key.strip()]
+
+
+def _leaked(key: str, text: str) -> list[str]:
+    """Every stretch of ``LEAK_DIGITS`` of ``key``'s digits that ``text`` shows, in either case."""
+    key, text = key.lower(), text.lower()
+    n = min(LEAK_DIGITS, len(key))
+    return [key[i : i + n] for i in range(len(key) - n + 1) if key[i : i + n] in text]
+
+
 def _run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
     try:
         code = main(args)
@@ -124,20 +145,76 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, args, s
     monkeypatch.chdir(tmp_path)  # a default log would go to ./logs: it must not appear
     files = _files(tmp_path)
     before = set(tmp_path.rglob("*"))
-    code, stdout, stderr = _run(_resolve(args, files, tmp_path), capsys)
+    resolved = _resolve(args, files, tmp_path)
+    code, stdout, stderr = _run(resolved, capsys)
     assert code == 2, stderr
     lines = stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("offboard: error: ") and says in lines[0], stderr
     assert stdout == ""
     assert set(tmp_path.rglob("*")) == before  # no flight log, no logs/ folder
-    assert KEY not in stderr
+    for key in _keys_given(resolved):  # the (bad) key this case gave, however malformed, is not repeated
+        assert key not in stderr, stderr
+
+
+def _real_key_files(tmp: Path) -> dict[str, Path]:
+    """Key files that hold REAL_KEY's 64 digits: alone, or with something that makes the file unusable."""
+    made = {
+        "real.key": f"{REAL_KEY}\n",
+        "typo.key": f"{REAL_KEY}\nxyz\n",  # the key and a stray word: not hexadecimal
+        "long.key": f"{REAL_KEY}ab\n",  # one byte too many
+        "padded.key": REAL_KEY + " " * 4096,  # the digits, then more than a key file may hold
+    }
+    for name, text in made.items():
+        (tmp / name).write_text(text)
+    return {name: tmp / name for name in made}
+
+
+# A full-length, usable key given with an error elsewhere (the key is parsed, or about to be, when the error is
+# reported), or one typo or one digit away from usable: the message must not show any of the key's digits.
+REAL_KEY_CASES = [
+    (["fly", PLAN, "--signing-key", REAL_KEY, "--summary", "FILE:nowhere/s.json"], "s.json: folder"),
+    (["fly", PLAN, "--signing-key", REAL_KEY, "--log", "FILE:a-file/f.mcap"], "f.mcap: cannot create its folder"),
+    (["fly", PLAN, "--signing-key", REAL_KEY, "--speed", "fast"], "--speed must be 1 or max, got 'fast'"),
+    (["fly", PLAN, "--signing-key", REAL_KEY, "--vehicle", "FILE:missing.toml"], "missing.toml: cannot read"),
+    (["fly", PLAN, "--signing-key", f" {REAL_KEY.upper()} ", "--armable-timeout", "0"], "--armable-timeout must be"),
+    (["fly", PLAN, "--signing-key", REAL_KEY + "0"], f"--signing-key has 65 hex digits: {EXPECTED_KEY}"),
+    (["fly", PLAN, "--signing-key", REAL_KEY[:-1] + "g"], f"--signing-key is not hexadecimal: {EXPECTED_KEY}"),
+    (["fly", PLAN, "--signing-key-file", "FILE:real.key", "--summary", "FILE:nowhere/s.json"], "s.json: folder"),
+    (["fly", PLAN, "--signing-key-file", "FILE:typo.key"], "typo.key: the signing key is not hexadecimal"),
+    (["fly", PLAN, "--signing-key-file", "FILE:long.key"], "long.key: the signing key has 66 hex digits"),
+    (["fly", PLAN, "--signing-key-file", "FILE:padded.key"], "padded.key: too large for a signing key file"),
+]
+
+
+@pytest.mark.parametrize(("args", "says"), REAL_KEY_CASES)
+def test_a_real_key_never_appears_in_the_error(tmp_path, monkeypatch, capsys, args, says):
+    monkeypatch.chdir(tmp_path)
+    files = {**_files(tmp_path), **_real_key_files(tmp_path)}
+    before = set(tmp_path.rglob("*"))
+    resolved = _resolve(args, files, tmp_path)
+    # the case gives the key's digits (all 64, or all but the last one, in its typo case)
+    assert any(REAL_KEY[:-1] in key.lower() for key in _keys_given(resolved))
+    code, stdout, stderr = _run(resolved, capsys)
+    assert code == 2, stderr
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("offboard: error: ") and says in lines[0], stderr
+    assert stdout == ""
+    assert _leaked(REAL_KEY, stderr + stdout) == [], stderr
+    assert set(tmp_path.rglob("*")) == before
+
+
+def test_the_leak_check_sees_a_key_in_a_message():
+    """The check above is only as good as its eye: it must catch the key whole, in capitals or cut short."""
+    assert _leaked(REAL_KEY, f"offboard: error: bad key {REAL_KEY}") != []
+    assert _leaked(REAL_KEY, f"key {REAL_KEY.upper()[20:30]}...") == [REAL_KEY[20:28], REAL_KEY[21:29], REAL_KEY[22:30]]
+    assert _leaked(REAL_KEY, f"offboard: error: --signing-key has 65 hex digits: {EXPECTED_KEY}") == []
 
 
 def test_both_key_options_are_a_usage_error(capsys):
-    code, stdout, stderr = _run(["fly", PLAN, "--signing-key", KEY, "--signing-key-file", "k"], capsys)
+    code, stdout, stderr = _run(["fly", PLAN, "--signing-key", REAL_KEY, "--signing-key-file", "k"], capsys)
     assert code == 2 and stdout == ""
     assert stderr.splitlines()[-1].endswith("argument --signing-key-file: not allowed with argument --signing-key")
-    assert KEY not in stderr
+    assert _leaked(REAL_KEY, stderr) == []
 
 
 @pytest.mark.parametrize(

@@ -31,8 +31,9 @@ def test_sample_plan_flies_within_its_error_budget(tmp_path, plan, output):
     assert s is not None and s["completed"] is True
     assert s["failsafes"] == []
     assert s["rms_position_error_m"] < RMS_LIMIT_M[plan], s["segments"]
-    # the truth is the state here, up to its encoding (1e-7 degrees: about 1 cm north, 0.8 cm east)
-    assert s["rms_position_error_truth_m"] == pytest.approx(s["rms_position_error_m"], abs=0.006)
+    # the truth is the state here, up to its encoding: 1e-7 degrees truncated as PX4 truncates (up to 1.1 cm north
+    # and 0.8 cm east, biased half that)
+    assert s["rms_position_error_truth_m"] == pytest.approx(s["rms_position_error_m"], abs=0.015)
     for seg in s["segments"]:
         if seg["max_position_error_m"] is not None:
             assert seg["max_position_error_m"] < SEGMENT_MAX_M[plan], seg

@@ -22,6 +22,7 @@ from flight_helpers import (
     hold_commands,
     offboard_command,
     sent_messages,
+    stop_process,
 )
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -60,18 +61,18 @@ class TelemetryCutter(UdpProxy):
                 self.hold_after_cut += 1
 
 
-def test_lost_telemetry_stops_setpoints_and_commands_hold(tmp_path):
+def test_lost_telemetry_stops_setpoints_and_commands_hold(tmp_path, started):
     app_port = free_port()
     cutter = TelemetryCutter(app_port, cut_after=2000)  # about 8 s of vehicle time: hovering after takeoff
     cutter.start()
-    stub = subprocess.Popen(
-        [sys.executable, "-m", "sitl_stub", "--port", str(cutter.vehicle_port), "--local-port", "0", "--speed", "max"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+    args = ["--port", str(cutter.vehicle_port), "--local-port", "0", "--speed", "max"]
+    stub = started(
+        subprocess.Popen([sys.executable, "-m", "sitl_stub", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     )
     try:
         log, summary = tmp_path / "f.mcap", tmp_path / "s.json"
         cmd = offboard_command("fly", str(PLANS / "hover.toml"), "--connect", f"udpin://127.0.0.1:{app_port}")
+        # subprocess.run kills the app itself if it times out or the test is interrupted
         out = subprocess.run(
             [*cmd, "--log", str(log), "--summary", str(summary)],
             capture_output=True,
@@ -79,8 +80,7 @@ def test_lost_telemetry_stops_setpoints_and_commands_hold(tmp_path):
             timeout=FLIGHT_TIMEOUT_S,
         )
     finally:
-        stub.send_signal(signal.SIGTERM)
-        stub.wait(10)
+        stop_process(stub)  # SIGTERM, SIGKILL if it lingers; `started` does it again should this raise
         cutter.stop.set()
         cutter.join(5)
     assert cutter.cut.is_set(), out.stderr
@@ -94,15 +94,17 @@ def test_lost_telemetry_stops_setpoints_and_commands_hold(tmp_path):
     assert open_log(log).complete
 
 
-def test_ctrl_c_mid_flight_holds_and_leaves_a_readable_log(tmp_path):
+def test_ctrl_c_mid_flight_holds_and_leaves_a_readable_log(tmp_path, started):
     log = tmp_path / "f.mcap"
-    proc = subprocess.Popen(
-        offboard_command("fly", str(PLANS / "hover.toml"), "--speed", "max", "--log", str(log)),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=tmp_path,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    proc = started(
+        subprocess.Popen(
+            offboard_command("fly", str(PLANS / "hover.toml"), "--speed", "max", "--log", str(log)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=tmp_path,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
     )
     assert proc.stderr is not None
     for line in proc.stderr:

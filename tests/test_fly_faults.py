@@ -21,6 +21,7 @@ import subprocess
 import sys
 import threading
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,16 +114,21 @@ def _fly_connected(tmp_path: Path, plan: str, app_port: int) -> Flown:
     )
 
 
-def _app_until(tmp_path: Path, app_port: int, line: str) -> tuple[subprocess.Popen[str], Path]:
-    """``offboard fly hover.toml --connect``, running until its progress shows ``line``."""
+def _app_until(
+    started: Callable[[subprocess.Popen], subprocess.Popen], tmp_path: Path, app_port: int, line: str
+) -> tuple[subprocess.Popen[str], Path]:
+    """``offboard fly hover.toml --connect``, running until its progress shows ``line``; the app is handed to
+    ``started`` first, so it is stopped at the end of the test whatever happens here or later."""
     log = tmp_path / "f.mcap"
     cmd = offboard_command("fly", str(PLANS / "hover.toml"), "--connect", f"udpin://127.0.0.1:{app_port}")
-    proc = subprocess.Popen(
-        [*cmd, "--log", str(log)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    proc = started(
+        subprocess.Popen(
+            [*cmd, "--log", str(log)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
     )
     assert proc.stderr is not None
     for progress in proc.stderr:
@@ -199,13 +205,13 @@ async def test_a_command_gets_through_a_link_that_loses_its_first_tries():
 # -- the app killed ------------------------------------------------------------------------------------------------
 
 
-def test_a_killed_app_leaves_px4s_failsafe_to_act_and_a_readable_log(tmp_path):
+def test_a_killed_app_leaves_px4s_failsafe_to_act_and_a_readable_log(tmp_path, started):
     app_port = free_port()
     tap = Tap(app_port)
     tap.start()
-    stub = _stub(tap.vehicle_port, "--speed", "max")
+    stub = started(_stub(tap.vehicle_port, "--speed", "max"))
     try:
-        app, log = _app_until(tmp_path, app_port, "segment 2/3 'hold'")
+        app, log = _app_until(started, tmp_path, app_port, "segment 2/3 'hold'")
         app.kill()  # SIGKILL: no handler, no flush, no goodbye
         app.wait(10)
         assert tap.fallback.wait(15), tap.texts
@@ -231,18 +237,19 @@ def test_a_killed_app_leaves_px4s_failsafe_to_act_and_a_readable_log(tmp_path):
 # -- the autopilot restarted ---------------------------------------------------------------------------------------
 
 
-def test_an_autopilot_restarted_mid_flight_ends_the_flight_in_one_line_and_is_not_flown(tmp_path):
+def test_an_autopilot_restarted_mid_flight_ends_the_flight_in_one_line_and_is_not_flown(tmp_path, started):
     app_port = free_port()
     tap = Tap(app_port)
     tap.start()
-    stub = _stub(tap.vehicle_port, "--speed", "max")
+    stub = started(_stub(tap.vehicle_port, "--speed", "max"))
     restarted = None
     try:
-        app, log = _app_until(tmp_path, app_port, "segment 2/3 'hold'")
+        app, log = _app_until(started, tmp_path, app_port, "segment 2/3 'hold'")
         stub.kill()
         stub.wait(10)
         setpoints_before = tap.setpoints
-        restarted = _stub(tap.vehicle_port, "--speed", "max")  # a new boot: disarmed, on the ground, clock at 0
+        # a new boot: disarmed, on the ground, clock at 0
+        restarted = started(_stub(tap.vehicle_port, "--speed", "max"))
         stdout, stderr = app.communicate(timeout=60)
     finally:
         stop_process(stub)

@@ -95,18 +95,43 @@ def close(a: object, b: object, tol: float = 1e-12) -> bool:
 # --- hat / vee and the trace identities -------------------------------------------------------------------------
 
 
+def test_hat_and_vee_on_a_written_out_case():
+    # hat(x) = [[0, -z, y], [z, 0, -x], [-y, x, 0]], the matrix of y -> x × y, written out by hand
+    assert g.hat((1.0, 2.0, 3.0)) == ((0.0, -3.0, 2.0), (3.0, 0.0, -1.0), (-2.0, 1.0, 0.0))
+    assert g.vee(((0.0, -3.0, 2.0), (3.0, 0.0, -1.0), (-2.0, 1.0, 0.0))) == (1.0, 2.0, 3.0)
+    # e1 × e2 = e3, e2 × e3 = e1, e3 × e1 = e2
+    e1, e2, e3 = np.eye(3)
+    assert np.array_equal(A(g.hat(tuple(e1))) @ e2, e3)
+    assert np.array_equal(A(g.hat(tuple(e2))) @ e3, e1)
+    assert np.array_equal(A(g.hat(tuple(e3))) @ e1, e2)
+
+
 @relaxed
 @given(vec3, vec3)
 def test_hat_is_the_cross_product(x, y):
-    assert close(g.matvec(g.hat(x), y), np.cross(x, y), 1e-12)
+    # g.hat's matrix times y by numpy's product, against numpy's cross product: no geometry helper on either side
+    assert close(A(g.hat(x)) @ np.array(y), np.cross(x, y), 1e-12)
     assert close(g.cross(x, y), np.cross(x, y), 1e-12)
 
 
 @relaxed
 @given(vec3)
 def test_vee_inverts_hat_and_hat_is_skew(x):
+    H = A(g.hat(x))
     assert g.vee(g.hat(x)) == x
-    assert close(A(g.hat(x)), -A(g.hat(x)).T, 0.0)
+    assert np.array_equal(H.T, -H) and np.array_equal(np.diag(H), np.zeros(3))
+    # hat(x) x = x × x = 0: x spans its kernel
+    assert close(H @ np.array(x), np.zeros(3), 1e-12)
+
+
+@relaxed
+@given(mat3, vec3)
+def test_vee_of_a_skew_matrix_is_the_vector_of_its_cross_product(m, x):
+    """For any skew S, S y = vee(S) × y: vee reads the vector a skew matrix crosses with, whatever made S."""
+    M = A(m)
+    S = M - M.T
+    w = np.array(g.vee(tuple(map(tuple, S))))
+    assert close(S @ np.array(x), np.cross(w, x), 1e-9)
 
 
 @relaxed
@@ -118,16 +143,21 @@ def test_trace_of_hat_product_is_minus_twice_dot(x, y):
 @relaxed
 @given(mat3, vec3)
 def test_trace_of_A_hat_x(m, x):
+    """tr(A hat(x)) = -x . vee(A - A^T), with the products by numpy and hat and vee from offboard.geometry."""
     M = A(m)
-    assert math.isclose(np.trace(M @ np_hat(np.array(x))), -np.dot(x, np_vee(M - M.T)), abs_tol=1e-9)
+    lhs = np.trace(M @ A(g.hat(x)))
+    skew = tuple(map(tuple, M - M.T))
+    assert math.isclose(lhs, -float(np.dot(x, g.vee(skew))), abs_tol=1e-9)
 
 
 @relaxed
 @given(mat3, vec3)
 def test_hat_x_A_plus_A_transpose_hat_x(m, x):
+    """hat(x) A + A^T hat(x) = hat((tr(A) I - A) x), both sides made with offboard.geometry's hat."""
     M, xv = A(m), np.array(x)
-    lhs = np_hat(xv) @ M + M.T @ np_hat(xv)
-    assert close(lhs, np_hat((np.trace(M) * np.eye(3) - M) @ xv), 1e-9)
+    H = A(g.hat(x))
+    lhs = H @ M + M.T @ H
+    assert close(lhs, A(g.hat(tuple((np.trace(M) * np.eye(3) - M) @ xv))), 1e-9)
 
 
 @relaxed

@@ -264,7 +264,8 @@ def test_on_the_ground_nothing_is_fused() -> None:
     assert not tr.in_air
     assert tr.estimate == HoverThrustTracker.start(_hovering(0.0), PARAMS).estimate
     tr = track(tr, _hovering(t + DT, z=-1.5 * IN_AIR_HEIGHT), 0.2, params=PARAMS)
-    assert tr.in_air and tr.estimate.hover_thrust != 0.5
+    # in the air it fuses at once: holding still at 0.2 moves the estimate from 0.5 towards 0.2
+    assert tr.in_air and 0.2 < tr.estimate.hover_thrust < 0.5
 
 
 def test_a_repeated_or_too_close_state_is_skipped() -> None:
@@ -296,10 +297,14 @@ def test_non_finite_velocity_restarts_without_fusing() -> None:
 
 
 def test_the_estimate_is_bounded_whatever_the_states_say() -> None:
-    # Falling at 1 g with full thrust: no hover thrust explains it, the filter stops at PX4's 0.9.
+    # Falling at 1 g with full thrust: no hover thrust explains it, the filter stops at PX4's 0.9, and the thrust
+    # model built from it is that of a vehicle hovering at 0.9 (1 kg: 9.81 N / 0.9 at full thrust).
     tr, t, v_z = _tracker(), 0.0, 0.0
     for _ in range(2000):
         t, v_z = t + DT, v_z + G * DT
         tr = track(tr, _hovering(t, v_z=v_z), 1.0, params=PARAMS)
-    assert PARAMS.hover_min <= tr.hover_thrust <= PARAMS.hover_max
-    assert ThrustModel.from_estimate(tr.estimate, 1.0, G).max_thrust >= G / PARAMS.hover_max
+    assert (PARAMS.hover_min, PARAMS.hover_max) == (0.1, 0.9)
+    assert tr.hover_thrust == PARAMS.hover_max
+    assert ThrustModel.from_estimate(tr.estimate, 1.0, G).max_thrust == pytest.approx(G / PARAMS.hover_max)
+    # Holding still at 0.05, less than any hover thrust it may believe in: it stops at PX4's 0.1.
+    assert _hold(_tracker(), 0.05, 8.0).hover_thrust == PARAMS.hover_min

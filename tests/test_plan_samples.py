@@ -3,10 +3,11 @@
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from offboard.cli import main
-from offboard.geometry import norm, sub
+from offboard.geometry import norm, so3_exp, sub
 from offboard.plan import check_plan, load_plan
 from offboard.plan.build import build_segment
 from offboard.plan.model import AttitudeHoldRef, FlipRef, HelixRef, WaypointsRef
@@ -89,10 +90,29 @@ def test_figure8_peaks_at_one_and_a_half_metres_per_second():
 
 def test_waypoints_is_minimum_snap_through_five_or_more_3d_points():
     plan = load_plan(SAMPLES / "waypoints.toml")
-    tour = next(s for s in plan.segments if isinstance(s.reference, WaypointsRef))
+    index, tour = next((i, s) for i, s in enumerate(plan.segments) if isinstance(s.reference, WaypointsRef))
     points = tour.reference.points
     assert len(points) >= 5
     assert len({p[2] for p in points}) >= 3  # really three-dimensional
+    # Flown from where the take-off ends (2 m above the plan origin), sampled every millisecond to its end.
+    built = build_segment(plan, index, RigidBodyState(x=(0.0, 0.0, -2.0)), (0.0, 0.0, 0.0))
+    samples = [built.sample(t) for t in np.arange(0.0, built.settle_time, 1e-3)]
+    x = np.array([p.x for p in samples])
+    speed = np.linalg.norm([p.v for p in samples], axis=1)
+    accel = np.linalg.norm([p.a for p in samples], axis=1)
+    # One path through every point in the plan's order (at 2 m/s a millisecond is 2 mm), without stopping on the
+    # way: the points are passed, not visited.
+    passed = 0
+    for point in points[:-1]:
+        distance = np.linalg.norm(x[passed + 1 :] - point, axis=1)
+        passed += 1 + int(distance.argmin())
+        assert distance.min() < 2e-3, point
+        assert speed[passed] > 0.2, point
+    # It comes to rest on the last point, and its peaks meet the segment's speed and accel (speed is the one met).
+    end = built.sample(built.settle_time)
+    assert end.x == pytest.approx(points[-1], abs=1e-9) and norm(end.v) < 1e-9 and norm(end.a) < 1e-9
+    assert built.sample(built.settle_time + 5.0).x == pytest.approx(points[-1], abs=1e-9)
+    assert 0.95 * 2.0 < speed.max() <= 2.0 + 1e-9 and accel.max() <= 2.0 + 1e-9
 
 
 def test_flips_are_positive_thrust_rates_segments_between_position_segments():
@@ -109,8 +129,32 @@ def test_flips_are_positive_thrust_rates_segments_between_position_segments():
     assert not plan.vehicle.reversible_thrust
     result = check_plan(plan)
     assert result.ok
-    # Every flip is a full turn, and the vehicle stays well above the plan's 3 m floor throughout.
+    # The vehicle stays well above the plan's 3 m floor throughout.
     assert all(-x[2] > 3.0 for s in result.segments if s.mode != "takeoff" for x in s.track.x)
+
+
+@pytest.mark.parametrize(("name", "axis"), [("pitch flip", (0.0, 1.0, 0.0)), ("roll flip", (1.0, 0.0, 0.0))])
+def test_every_flip_is_one_full_turn_about_its_body_axis(name, axis):
+    """From any attitude (a 0.5 rad yaw here), the flip's body rate adds up to 2 pi about its axis; halfway it is
+    upside down with the axis where it was; it ends at the attitude it started from, at rest."""
+    plan = load_plan(SAMPLES / "flips.toml")
+    index = next(i for i, s in enumerate(plan.segments) if s.name == name)
+    assert isinstance(plan.segments[index].reference, FlipRef)
+    R0 = np.array(so3_exp((0.0, 0.0, 0.5)))
+    built = build_segment(plan, index, RigidBodyState(x=(0.0, 0.0, -10.0), R=tuple(map(tuple, R0))), (0.0, 0.0, 0.0))
+    duration, n = built.settle_time, 2000
+    assert duration == pytest.approx(1.0)  # the comment's 1 s
+    rates = np.array([built.sample(t).Omega for t in np.linspace(0.0, duration, n + 1)])
+    # Simpson's rule over the rate: the angle turned, about each body axis
+    odd, even = rates[1:-1:2].sum(axis=0), rates[2:-1:2].sum(axis=0)
+    turned = duration / n / 3.0 * (rates[0] + rates[-1] + 4.0 * odd + 2.0 * even)
+    assert turned == pytest.approx(2.0 * math.pi * np.array(axis), abs=1e-9)
+    assert (np.abs(rates).max(axis=0) <= np.array(plan.limits.max_rate)).all()  # within the plan's max_rate
+    half, end = (np.array(built.sample(t).R) for t in (duration / 2.0, duration))
+    assert half @ np.array(axis) == pytest.approx(R0 @ np.array(axis), abs=1e-12)
+    assert half[:, 2] == pytest.approx(-R0[:, 2], abs=1e-12)  # body down points up
+    assert end == pytest.approx(R0, abs=1e-12)
+    assert built.sample(duration).Omega == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
 
 
 @pytest.mark.slow

@@ -25,7 +25,19 @@ from offboard.geometry import IDENTITY
 from offboard.link.url import parse_url
 from offboard.log.reader import Attachment, open_log
 from offboard.log.recorder import Recorder
-from offboard.log.schema import MAVLINK_IN, ControlRecord, EventRecord, MavlinkRecord, SetpointRecord, StateRecord
+from offboard.log.schema import (
+    EVENTS,
+    MAVLINK_IN,
+    REFERENCE_TRAJECTORY,
+    SETPOINT,
+    STATE,
+    ControlRecord,
+    EventRecord,
+    MavlinkRecord,
+    ReferenceRecord,
+    SetpointRecord,
+    StateRecord,
+)
 from offboard.plan.load import load_plan
 from offboard.plan.toml_loader import parse_toml
 from offboard.replay import (
@@ -109,11 +121,70 @@ def _replay_summary(capsys, tmp_path, log: Path, *args: str) -> dict:
 # --- summary ----------------------------------------------------------------------------------------------------
 
 
-def test_summary_is_the_one_fly_wrote(flown, tmp_path, capsys):
+def _figures_from_records(log: Path) -> dict:
+    """The summary's figures recomputed from the log's records by their definitions (docs/logs.md), with no code of
+    ``offboard.log.summary``: fly and replay both call ``summarize``, so only this says the figures are right."""
+    state_times: list[float] = []
+    setpoint_times: list[float] = []
+    squared: list[float] = []
+    names: list[str] = []
+    kinds: list[str] = []
+    failsafes: list[str] = []
+    x = None
+    in_position = False  # inside a segment_start whose mode is "position", not yet closed
+    for record in open_log(log).records(STATE, REFERENCE_TRAJECTORY, SETPOINT, EVENTS):
+        if isinstance(record, StateRecord):
+            state_times.append(record.state.t)
+            x = record.state.x
+        elif isinstance(record, ReferenceRecord):
+            if in_position and x is not None:  # against the state recorded just before (the same control step)
+                squared.append(sum((a - b) ** 2 for a, b in zip(x, record.point.x, strict=True)))
+        elif isinstance(record, SetpointRecord):
+            setpoint_times.append(record.t)
+        elif isinstance(record, EventRecord):
+            kinds.append(record.kind)
+            if record.kind in ("segment_start", "segment_end", "plan_completed", "plan_aborted"):
+                in_position = False
+            if record.kind == "segment_start":
+                names.append(record.fields["name"])
+                in_position = record.fields["mode"] == "position"
+            elif record.kind == "failsafe":
+                failsafes.append(record.fields["reason"])
+    return {
+        "completed": "plan_completed" in kinds and "plan_aborted" not in kinds,
+        "vehicle_time_s": state_times[-1] - state_times[0],
+        "error_samples": len(squared),
+        "rms_position_error_m": math.sqrt(sum(squared) / len(squared)),
+        "max_position_error_m": math.sqrt(max(squared)),
+        "segments": names,
+        "setpoints_sent": len(setpoint_times),
+        "setpoint_rate_hz": (len(setpoint_times) - 1) / (setpoint_times[-1] - setpoint_times[0]),
+        "failsafes": failsafes,
+    }
+
+
+def test_summary_fly_wrote_holds_the_figures_of_the_logged_records(flown):
+    log, fly_summary = flown
+    figures = _figures_from_records(log)
+    assert figures["error_samples"] > 1000  # the errors are taken over the whole flight, not a few steps
+    assert fly_summary["plan"] == "sidestep" and fly_summary["log"] == str(log)
+    assert fly_summary["completed"] is figures["completed"] is True
+    assert [f["reason"] for f in fly_summary["failsafes"]] == figures["failsafes"] == []
+    assert [s["name"] for s in fly_summary["segments"]] == figures["segments"]
+    assert figures["segments"][-1] == "sidestep" and len(figures["segments"]) == 2
+    assert fly_summary["setpoints_sent"] == figures["setpoints_sent"]
+    for key in ("vehicle_time_s", "rms_position_error_m", "max_position_error_m", "setpoint_rate_hz"):
+        assert fly_summary[key] == pytest.approx(figures[key], rel=1e-9), key
+    # at least the take-off (1 m at 1 m/s) and the 3 s side-step, on the vehicle's clock
+    assert figures["vehicle_time_s"] > 4.0
+
+
+def test_replay_prints_the_summary_fly_wrote(flown, tmp_path, capsys):
     log, fly_summary = flown
     out_json = tmp_path / "replay.json"
     code, out, err = _replay(capsys, str(log), "--summary", str(out_json))
     assert code == 0 and err == ""
+    # fly wrote its summary at the end of the live flight; replay reads the file afresh, through its own command
     assert json.loads(out_json.read_text()) == fly_summary
     assert "sidestep" in out and "setpoints:" in out
 

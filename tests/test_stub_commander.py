@@ -160,12 +160,15 @@ def test_disarmed_mode_changes_never_fail_silently(base, main, sub, armed):
     c = boot()
     if armed:
         c, _ = command(c, cm.CMD_COMPONENT_ARM_DISARM, 1, FORCE_MAGIC)
-    c2, result = command(c, cm.CMD_DO_SET_MODE, base, main, sub)
-    assert result in (Result.ACCEPTED, Result.TEMPORARILY_REJECTED)
+    c2, result, notices = cm.handle_command(c, cm.CMD_DO_SET_MODE, (base, main, sub), sample(0.0))
+    assert result in (Result.ACCEPTED, Result.TEMPORARILY_REJECTED)  # always acknowledged
     if result is Result.TEMPORARILY_REJECTED:
-        assert c2 == c
+        # not silent: PX4 says why, as a CRITICAL text (QGroundControl shows it), and nothing changed
+        assert c2 == c and len(notices) == 1 and notices[0][0] == cm.CRITICAL, notices
     if not armed and base & 1 and main in (1, 2, 3, 5, 6, 7):
         assert result is Result.ACCEPTED and (int(c2.mode) >> 16) & 0xFF == main
+    if not armed and base & 1 and main == 4 and sub in (0, 2, 3, 4, 5, 6, 8, 9, 10):  # every AUTO sub mode PX4 has
+        assert result is Result.ACCEPTED and (int(c2.mode) >> 16) & 0xFF == 4 and c2.mode >> 24 == (sub or 4)
 
 
 def test_duplicate_commands_are_idempotent():
@@ -176,29 +179,76 @@ def test_duplicate_commands_are_idempotent():
     again, result = command(c, cm.CMD_COMPONENT_ARM_DISARM, 1, t=0.6)
     assert result is Result.ACCEPTED and again is c
     again, result = set_mode(c, Mode.AUTO_TAKEOFF, t=0.6)
-    assert again is c
+    assert result is Result.ACCEPTED and again is c
 
 
 # --- arming -------------------------------------------------------------------------------------------------------
 
 
+# float32 neighbours of the halves (COMMAND_LONG's params are float32): lroundf rounds 0.5 away from zero, to 1,
+# and everything below it to 0; 1.5 goes to 2. Written out, not computed, so the rounding is checked, not copied.
+BELOW_HALF = 0.4999999701976776  # the largest float32 below 0.5
+BELOW_ONE_AND_A_HALF = 1.4999998807907104  # the largest float32 below 1.5
+
+
 @pytest.mark.parametrize(
     ("param1", "expected"),
-    [(1.0, True), (0.5, True), (1.49, True), (0.4, False), (0.0, False), (-0.4, False)],
+    [
+        (1.0, True),
+        (0.5, True),
+        (1.49, True),
+        (BELOW_ONE_AND_A_HALF, True),
+        (0.4, False),
+        (BELOW_HALF, False),
+        (0.0, False),
+        (-0.0, False),
+        (1e-45, False),  # the smallest float32 subnormal
+        (-0.4, False),
+        (-BELOW_HALF, False),
+    ],
 )
 def test_arm_param1_rounds_like_lroundf(param1, expected):
     c, result = command(boot(), cm.CMD_COMPONENT_ARM_DISARM, param1)
     assert result is Result.ACCEPTED and c.armed is expected
 
 
-@given(st.floats(allow_nan=True, allow_infinity=True, width=32))
-def test_arm_param1_other_than_0_or_1_gets_no_ack(param1):
-    c, result, _ = cm.handle_command(boot(), cm.CMD_COMPONENT_ARM_DISARM, (param1,), sample(0.0))
-    rounded = math.copysign(math.floor(abs(param1) + 0.5), param1) if math.isfinite(param1) else None
-    if rounded in (0, 1):
-        assert result is Result.ACCEPTED
-    else:
-        assert result is None and not c.armed
+@pytest.mark.parametrize(
+    ("param1", "shown"),
+    [
+        (1.5, "1.500"),  # lroundf: 2
+        (2.0, "2.000"),
+        (-0.5, "-0.500"),  # away from zero: -1
+        (-1.0, "-1.000"),
+        (float(FORCE_MAGIC), "21196.000"),  # the magic belongs in param2
+        (3.4028234663852886e38, "340282346638528859811704183484516925440.000"),  # the largest float32
+        (math.inf, "inf"),
+        (-math.inf, "-inf"),
+        (math.nan, "nan"),
+    ],
+)
+def test_arm_param1_other_than_0_or_1_gets_no_ack(param1, shown):
+    c, result, notices = cm.handle_command(boot(), cm.CMD_COMPONENT_ARM_DISARM, (param1,), sample(0.0))
+    assert result is None and not c.armed and c == boot()
+    assert notices == ((cm.CRITICAL, f"Unsupported ARM_DISARM param: {shown}"),)
+
+
+@pytest.mark.parametrize(
+    ("param2", "forced"),
+    [
+        (21196.0, True),
+        (21195.5, True),  # lroundf: 21196
+        (21196.499, True),
+        (21195.499, False),  # 21195
+        (21196.5, False),  # 21197
+        (-21196.0, False),
+        (math.nan, False),
+    ],
+)
+def test_force_magic_in_param2_rounds_like_lroundf(param2, forced):
+    # Disarmed in OFFBOARD without setpoints the pre-arm checks fail: only a forced arm gets through.
+    c, _ = set_mode(boot(), Mode.OFFBOARD)
+    c, result = command(c, cm.CMD_COMPONENT_ARM_DISARM, 1, param2)
+    assert (result, c.armed) == ((Result.ACCEPTED, True) if forced else (Result.TEMPORARILY_REJECTED, False))
 
 
 def test_force_magic_arms_without_checks_and_disarms_in_the_air():
@@ -217,7 +267,7 @@ def test_auto_disarm_ten_seconds_after_arming_without_takeoff():
     c = run(c, 0.0, 9.996)
     assert c.armed
     c, notices = cm.update(c, sample(10.0))
-    assert not c.armed and any("preflight" in text for _, text in notices)
+    assert not c.armed and notices == ((cm.INFO, "Disarmed by auto preflight disarming\t"),)
 
 
 def test_auto_disarm_two_seconds_after_landing():
@@ -239,9 +289,13 @@ def test_setpoints_are_flown_only_in_offboard():
     c, _ = command(boot(), cm.CMD_COMPONENT_ARM_DISARM, 1)
     c = cm.on_setpoint(c, setpoint.decode(7, LEVEL, (0, 0, 0), 0.9), 0.0)
     assert cm.plant_command(c, sample(0.0)) == AttitudeCommand(LEVEL, 0.0)  # Hold on the ground: idle
-    c, _ = set_mode(c, Mode.OFFBOARD)
-    held = cm.plant_command(c, sample(0.0))
-    assert isinstance(held, AttitudeCommand)  # the attitude setpoint it had, until a new one arrives
+    # The attitude controller holds a tilted setpoint at 0.3 when OFFBOARD starts: that is flown until a new one
+    # arrives (not the vehicle's own attitude, nor the setpoint that came before OFFBOARD).
+    tilted = (0.96, 0.28, 0.0, 0.0)
+    holding = Sample(0.0, (0.0,) * 3, (0.0,) * 3, LEVEL, True, attitude_setpoint_q=tilted, thrust_setpoint=0.3)
+    c, result, _ = cm.handle_command(c, cm.CMD_DO_SET_MODE, (1 | 128, 6, 0), holding)
+    assert result is Result.ACCEPTED and c.mode is Mode.OFFBOARD
+    assert cm.plant_command(c, sample(0.0)) == AttitudeCommand(tilted, 0.3)
     c = cm.on_setpoint(c, ATTITUDE_SP, 0.004)
     assert cm.plant_command(c, sample(0.004)) == AttitudeCommand(LEVEL, 0.6)
     c = cm.on_setpoint(c, RATES_SP, 0.008)
@@ -261,7 +315,7 @@ def test_offboard_loss_falls_back_to_position_after_one_and_a_half_seconds():
     c = run(c, 1.0, 2.496, z=-2.0)
     assert c.mode is Mode.OFFBOARD
     c, notices = cm.update(c, sample(2.5, -2.0))
-    assert c.mode is Mode.POSCTL and c.armed and notices
+    assert c.mode is Mode.POSCTL and c.armed and notices == ((cm.CRITICAL, "Failsafe activated\t"),)
     assert c.system_status(2.5) == cm.STATE_CRITICAL  # in failsafe, as PX4 v1.15 SITL said (measured)
     assert cm.plant_command(c, sample(2.5, -2.0)) == PositionCommand((0.0, 0.0, -2.0), (0.0, 0.0, 0.0), 0.0)
     c = cm.on_setpoint(c, ATTITUDE_SP, 2.6)
@@ -340,7 +394,14 @@ def test_an_injected_failsafe_switches_modes_in_px4s_words(mode):
     c, notices = cm.inject_failsafe(c, mode, sample(1.0, -5.0))
     assert c.mode is mode and c.armed and notices == ((cm.CRITICAL, cm.FAILSAFE_TEXT),)
     assert c.system_status(1.0) == cm.STATE_CRITICAL and cm.FAILSAFE_TEXT == "Failsafe activated\t"
-    assert isinstance(cm.plant_command(c, sample(1.0, -5.0)), PositionCommand)
+    flown = cm.plant_command(c, sample(1.0, -5.0))
+    assert isinstance(flown, PositionCommand) and flown.position[:2] == (0.0, 0.0)
+    if mode is Mode.AUTO_LOITER:  # Hold where it is
+        assert flown == PositionCommand((0.0, 0.0, -5.0), (0.0, 0.0, 0.0), 0.0)
+    elif mode is Mode.AUTO_RTL:  # climb towards RTL_RETURN_ALT at MPC_TKO_SPEED first
+        assert flown.position[2] == -5.0 and flown.velocity == (0.0, 0.0, -1.5)
+    else:  # Land: descend at MPC_LAND_SPEED (5 m up: below MPC_LAND_ALT2), the height left free
+        assert math.isnan(flown.position[2]) and flown.velocity == (0.0, 0.0, 0.7)
     c, result = set_mode(cm.on_manual_control(c, 1.1), Mode.POSCTL, t=1.1, z=-5.0)  # the pilot takes over
     assert result is Result.ACCEPTED and c.system_status(1.1) == cm.STATE_ACTIVE
 
@@ -461,8 +522,9 @@ def test_termination_stops_the_motors_until_cleared():
     c, result = command(c, cm.CMD_DO_FLIGHTTERMINATION, 1)
     assert result is Result.ACCEPTED and cm.plant_command(c, sample(0.0)) is None
     assert c.system_status(0.0) == cm.STATE_FLIGHT_TERMINATION
-    c, _ = command(c, cm.CMD_DO_FLIGHTTERMINATION, 0)
-    assert cm.plant_command(c, sample(0.0)) is not None
+    c, result = command(c, cm.CMD_DO_FLIGHTTERMINATION, 0)
+    assert result is Result.ACCEPTED and c.system_status(0.0) == cm.STATE_ACTIVE
+    assert cm.plant_command(c, sample(0.0)) == AttitudeCommand(LEVEL, 0.6)  # the offboard setpoint again
 
 
 def test_unknown_commands_are_unsupported():

@@ -436,13 +436,15 @@ async def test_lockstep_on_a_bad_link_flies_the_same_for_the_same_seed():
 
 
 @pytest.mark.slow
-def test_cli_fault_options_reach_the_link_and_the_exit_report():
+def test_cli_fault_options_reach_the_link_and_the_exit_report(started):
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
         args = ["--local-port", "0", "--port", str(port), "--speed", "10", "--loss", "0,1", "--latency", "30"]
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "sitl_stub", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        proc = started(
+            subprocess.Popen(
+                [sys.executable, "-m", "sitl_stub", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+            )
         )
         try:
             assert proc.stdout.readline().startswith("sitl-stub: udp ")
@@ -450,7 +452,7 @@ def test_cli_fault_options_reach_the_link_and_the_exit_report():
             with pytest.raises(TimeoutError):
                 sock.recvfrom(65536)  # the downlink loses everything
         finally:
-            proc.send_signal(signal.SIGTERM)
+            proc.send_signal(signal.SIGTERM)  # the exit report is what the test reads; `started` kills it if stuck
             out, err = proc.communicate(timeout=TIMEOUT)
     assert proc.returncode == 0 and "Traceback" not in err
     report = dict(re.findall(r"^sitl-stub: (\w+) (.*)$", out, re.M))

@@ -18,7 +18,7 @@ from offboard.link.commands import CommandTimeout
 from offboard.link.queue import DropOldestQueue
 from offboard.link.telemetry import Attitude, LocalPosition, Pairing, Verdict, pair_attitude, pair_position
 from offboard.link.transport import MavlinkLink
-from offboard.vehicle import CommandRefused, StreamRequest, Vehicle, VehicleTimeout
+from offboard.vehicle import TELEMETRY_STREAMS, CommandRefused, StreamRequest, Vehicle, VehicleTimeout
 from sitl_stub.simulator import Simulator
 
 pytestmark = pytest.mark.timeout(20)
@@ -464,7 +464,7 @@ async def test_sitl_stub_is_found_streams_paired_telemetry_and_answers_commands(
         assert (heartbeat.type, heartbeat.autopilot, heartbeat.mode) == (2, 12, "AUTO.LOITER")
 
         answers = await vehicle.request_telemetry()
-        assert [a.result for a in answers] == ["ACCEPTED"] * 5
+        assert [a.result for a in answers] == ["ACCEPTED"] * len(TELEMETRY_STREAMS)
 
         stream = vehicle.samples(maxsize=100)
         samples = [await stream.get() for _ in range(25)]
