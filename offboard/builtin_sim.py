@@ -27,6 +27,8 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
+from offboard.errors import OffboardError
+
 IDLE_SPEED = "5"
 """With ``speed="max"``: the simulator's pace while the app is not stepping it (waiting for the pre-arm checks and
 the settled estimate, watching AUTO.LAND), in multiples of real time. The app keeps to the vehicle's clock, so the
@@ -36,8 +38,10 @@ _READY = re.compile(rb"^sitl-stub: udp (\S+):(\d+) -> \S+ gcs (?:\S+:(\d+) -> \S
 START_TIMEOUT_S = 20.0
 
 
-class SimulatorError(Exception):
+class SimulatorError(OffboardError):
     """The built-in simulator would not start; the message is one line."""
+
+    exit_code = 1
 
 
 class BuiltinSimulator:

@@ -24,10 +24,20 @@ from typing import Any
 
 from offboard.control.lee import Gains
 from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint
+from offboard.errors import OffboardError
 from offboard.geometry import ZERO3, Mat3, Quat, Vec3, rot_to_quat
 from offboard.link.url import LinkUrl
 from offboard.log.reader import Attachment
-from offboard.log.schema import ControlRecord, EventRecord, MavlinkRecord, Record, SetpointRecord, StateRecord
+from offboard.log.schema import (
+    LEGACY_PLAN_STARTED,
+    ControlRecord,
+    EventKind,
+    EventRecord,
+    MavlinkRecord,
+    Record,
+    SetpointRecord,
+    StateRecord,
+)
 from offboard.pipeline import ControlPipeline
 from offboard.plan.errors import PlanError
 from offboard.plan.model import Output, Plan
@@ -36,14 +46,15 @@ from offboard.plan.sequencer import plan_origin
 from offboard.plan.toml_loader import parse_toml
 from offboard.state import RigidBodyState
 
-PLAN_STARTED = "takeoff"
-"""The runner's event at the first step that flies the plan; its optional fields ``origin`` (local NED of the plan's
-zero, m) and ``output`` (the ``--output`` override, or null) say how the pipeline was built."""
+PLAN_STARTED = (EventKind.PLAN_STARTED, LEGACY_PLAN_STARTED)
+"""The runner's event at the first step that flies the plan (and its name in older logs); its fields ``origin``
+(local NED of the plan's zero, m) and ``output`` (the ``--output`` override, or null) say how the pipeline was
+built."""
 
 GAIN_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(Gains))
 
 
-class ReplayError(Exception):
+class ReplayError(OffboardError):
     """The log cannot be replayed as asked; the message is one line for the user."""
 
 
@@ -111,7 +122,7 @@ def recorded_flight(records: Iterable[Record]) -> RecordedFlight:
                 if control is not None and state is not None:
                     steps.append(RecordedStep(state, control, record))
                 control = None
-            case EventRecord(kind=kind) if kind == PLAN_STARTED and started is None:
+            case EventRecord(kind=kind) if kind in PLAN_STARTED and started is None:
                 started = record
     return RecordedFlight(first, started, tuple(steps))
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import enum
 import math
 from collections import deque
 from collections.abc import Awaitable, Callable
@@ -37,6 +38,7 @@ from typing import Any, Literal
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.errors import OffboardError
 from offboard.estimate import PositionSample, SettleCriteria, unsettled
 from offboard.failsafe import (
     GroundWatch,
@@ -78,8 +80,19 @@ _TAKE_OVER_TEXTS_S = 3.0  # link-clock seconds of STATUSTEXT before a take-over 
 _POSITIONS_KEPT = 2048  # samples: more than a settle window holds at 250 Hz
 
 
-class FlightError(Exception):
+class FlightError(OffboardError):
     """The flight could not start or go on; the message is one line for the user."""
+
+    exit_code = 1
+
+
+class Ending(enum.StrEnum):
+    """How the plan's part of a flight ended, which says what the app does next."""
+
+    DONE = "done"  # the plan ran to its end: land and disarm if on the ground, else hold
+    LAND = "land"  # the plan hands the vehicle to the autopilot's AUTO.LAND
+    ABORT = "abort"  # a failsafe, the user or the plan stopped it: make the vehicle safe
+    TAKEN_OVER = "taken over"  # someone else has the vehicle: command nothing more
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,7 +149,7 @@ class Flight:
         self.failsafes: list[str] = []
         self.pipeline: ControlPipeline | None = None
         self.origin: Vec3 | None = None
-        self._outcome: asyncio.Future[object] = asyncio.get_running_loop().create_future()
+        self._outcome: asyncio.Future[tuple[Ending, str]] = asyncio.get_running_loop().create_future()
         self._prestream_done = asyncio.Event()
         self._interrupted: asyncio.Future[object] = asyncio.get_running_loop().create_future()
         self._prestream_from: float | None = None
@@ -240,18 +253,18 @@ class Flight:
         return False
 
     async def _finish(self) -> FlightResult:
-        kind, reason = await self._outcome  # type: ignore[misc]
+        kind, reason = await self._outcome
         v = self.vehicle
-        if kind == "taken over":
+        if kind is Ending.TAKEN_OVER:
             self.recorder.event(EventKind.PLAN_ABORTED, reason, reason=reason)
             return FlightResult(False, reason, tuple(self.failsafes))
-        if kind == "land":
+        if kind is Ending.LAND:
             self.progress("plan done: landing with AUTO.LAND")
             self._expect("AUTO.LAND")
             await v.land()
             return await self._landed()
         self._expect(None)
-        if kind == "done":
+        if kind is Ending.DONE:
             if not v.armed:
                 return self._completed(f"{reason}: landed and disarmed")
             if v.extended_sys_state is not None and v.extended_sys_state.landed == "ON_GROUND":
@@ -314,7 +327,7 @@ class Flight:
             self._interrupted.set_result(None)
         if self._interrupts == 1:
             self.progress("interrupted: holding position (interrupt again to land)")
-            self._end("abort", "interrupted by the user")
+            self._end(Ending.ABORT, "interrupted by the user")
         else:
             self.progress("interrupted again: landing")
             self.phase = "passive"
@@ -324,7 +337,7 @@ class Flight:
         with contextlib.suppress(CommandRefused, CommandTimeout, LinkError):
             await self.vehicle.land()
 
-    def _end(self, kind: str, reason: str) -> None:
+    def _end(self, kind: Ending, reason: str) -> None:
         if not self._outcome.done():
             self._outcome.set_result((kind, reason))
 
@@ -335,7 +348,7 @@ class Flight:
         self.failsafes.append(reason)
         self.recorder.event(EventKind.FAILSAFE, reason, t=t, reason=reason)
         self.progress(f"FAILSAFE: {reason}: stopping setpoints, commanding Hold")
-        self._end("abort", f"failsafe: {reason}")
+        self._end(Ending.ABORT, f"failsafe: {reason}")
 
     async def _watch_vehicle(self) -> None:
         """Mode, arming and STATUSTEXT into the log; a lost link ends the flight."""
@@ -354,11 +367,11 @@ class Flight:
     def _on_connection(self, connected: bool) -> None:
         if not connected:
             reason = f"link lost: no heartbeat from the autopilot on {self.vehicle.link.url} for 3 s"
-            self.recorder.event("link", reason)
+            self.recorder.event(EventKind.LINK, reason)
             if self.phase == "flying":
                 self._failsafe(reason)
             else:
-                self._end("abort", reason)
+                self._end(Ending.ABORT, reason)
 
     def _note_vehicle_state(self) -> None:
         v = self.vehicle
@@ -381,7 +394,7 @@ class Flight:
                 # PX4 disarms a landed vehicle in any mode (COM_DISARM_LAND): the plan's descent is on the ground
                 # before its estimate has reached the take-off height (on SIH the height estimate can be 0.3 m off).
                 self.phase = "passive"
-                self._end("done", "the descent touched down: the autopilot's land detector disarmed")
+                self._end(Ending.DONE, "the descent touched down: the autopilot's land detector disarmed")
                 return
             self._take_over("the autopilot was disarmed", hb.mode, hb.armed)
         elif self._seen_expected and hb.mode != expected:
@@ -420,7 +433,7 @@ class Flight:
         self.progress(line + (f" ({'; '.join(said)})" if said else ""))
         if not self._interrupted.done():
             self._interrupted.set_result(None)  # ends a wait for landing: it is not the app's any more
-        self._end("taken over", line)
+        self._end(Ending.TAKEN_OVER, line)
 
     # -- the control loop -----------------------------------------------------------------------------------------
 
@@ -480,7 +493,9 @@ class Flight:
             if self.options.output is not None:
                 plan = plan.with_output(self.options.output)
             self.pipeline = ControlPipeline(plan, self.origin)
-            self.recorder.event("takeoff", "plan started", t=state.t, origin=self.origin, output=self.options.output)
+            self.recorder.event(
+                EventKind.PLAN_STARTED, "plan started", t=state.t, origin=self.origin, output=self.options.output
+            )
         step = self.pipeline.step(state)
         seq = step.sequence
         for ev in seq.events:
@@ -525,7 +540,7 @@ class Flight:
         if seq.action is not None:
             # The plan has ended (AUTO.LAND takes over, or it is done or aborted): no more setpoints from here.
             self.phase = "passive"
-            self._end(seq.action, seq.name)
+            self._end(Ending(seq.action), seq.why or seq.name)
 
     def _check(self, step: Step, state: RigidBodyState) -> str | None:
         out, mode = step.control, step.sequence.mode

@@ -134,6 +134,7 @@ def test_timeout_goes_on_or_aborts(on_timeout, after_timeout):
     kinds = [e.kind for e in timeout.events]
     if after_timeout is None:
         assert kinds == ["ended"] and timeout.action == "abort"
+        assert timeout.why == "segment 'move' timed out after 8 s (on_timeout = abort)"
         # From then on: the same action, no events, a hold where the vehicle is.
         later = seq.step(RigidBodyState(t=20.0, x=(0.0, 0.0, -2.0)))
         assert later.action == "abort" and later.events == () and later.mode == "position"
@@ -307,6 +308,10 @@ def test_a_reference_that_cannot_be_built_aborts_the_plan():
     )
     out = Sequencer(plan_of(text), (0.0, 0.0, 0.0)).step(RigidBodyState(x=(0.0, 0.0, -2.0)))
     assert out.action == "abort" and out.events == ()
+    # what the user is told: a sentence with the segment and the cause, not the word "abort"
+    assert out.why == (
+        "segment 'position' cannot be flown from the vehicle's state: waypoint 2 repeats the one before it"
+    )
 
 
 def test_the_nominal_check_and_a_perfect_flight_agree():

@@ -77,6 +77,7 @@ async def test_telemetry_is_requested_stream_by_stream_with_its_interval(rig):
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 200000),
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200000),
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, home, 1000000),
+        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 20000),  # the truth
     ]
     assert all(_unused_params_are_nan(c, 3) and (c.target_system, c.target_component) == (1, 1) for c in sent)
     assert answers == (
@@ -85,6 +86,7 @@ async def test_telemetry_is_requested_stream_by_stream_with_its_interval(rig):
         StreamRequest("SYS_STATUS", 1, 5.0, "ACCEPTED"),
         StreamRequest("EXTENDED_SYS_STATE", 245, 5.0, "ACCEPTED"),
         StreamRequest("HOME_POSITION", 242, 1.0, "FAILED"),
+        StreamRequest("HIL_STATE_QUATERNION", 115, 50.0, "ACCEPTED"),
     )
 
 

@@ -7,11 +7,13 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from offboard.errors import OffboardError
+
 # Each module defines ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
 COMMANDS: tuple[str, ...] = ("bench", "fly", "log", "plan", "replay", "reproduce")
 
 
-class UserError(Exception):
+class UserError(OffboardError):
     """Bad input from the user: reported as one line on stderr with exit code 2, never a traceback."""
 
 
@@ -30,8 +32,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except UserError as exc:
+    except OffboardError as exc:  # every one-line error of every command, caught here once
         print(f"offboard: error: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_code
     except KeyboardInterrupt:
         return 130

@@ -19,15 +19,13 @@ from typing import Any
 from offboard.builtin_sim import BuiltinSimulator, SimulatorError
 from offboard.cli import UserError
 from offboard.link.forward import ForwardCounters
-from offboard.link.signing import SigningKeyError, parse_key_hex, read_key_file
+from offboard.link.signing import parse_key_hex, read_key_file
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.link.url import AnyUrl, SerialUrl, parse_link_url
 from offboard.log.reader import open_log
 from offboard.log.recorder import Recorder
-from offboard.log.schema import LogError
 from offboard.log.summary import summarize
 from offboard.log.table import summary_table
-from offboard.plan.errors import PlanError
 from offboard.plan.feasibility import check_plan
 from offboard.plan.load import load_plan
 from offboard.plan.model import Plan
@@ -149,14 +147,12 @@ def run(args: argparse.Namespace) -> int:
     forwarded: dict[str, ForwardCounters] = {}
     try:
         result = asyncio.run(_fly(plan, args, log_path, options, signing_key, link_options, simulator, forwarded))
-    except LogError as exc:
-        raise UserError(str(exc)) from None
-    except (FlightError, SimulatorError) as exc:
+    except (FlightError, SimulatorError, LinkError) as exc:  # the flight failed; its log (if any) is summarised below
         print(f"offboard: {exc}", file=sys.stderr)
         result = FlightResult(False, str(exc))
         if not log_path.exists():
             return 1
-    summary = _summary(log_path)
+    summary = summarize(open_log(log_path))
     summary["forwarded"] = {url: counters.as_dict() for url, counters in forwarded.items()}
     print(summary_table(summary))
     for url, counts in summary["forwarded"].items():
@@ -225,21 +221,15 @@ def _check_vehicle(path: Path) -> None:
 
 
 def _signing_key(args: argparse.Namespace) -> bytes | None:
-    try:
-        if args.signing_key_file is not None:
-            return read_key_file(args.signing_key_file)
-        if args.signing_key is not None:
-            return parse_key_hex(args.signing_key, "--signing-key")
-    except SigningKeyError as exc:
-        raise UserError(str(exc)) from None
+    if args.signing_key_file is not None:
+        return read_key_file(args.signing_key_file)
+    if args.signing_key is not None:
+        return parse_key_hex(args.signing_key, "--signing-key")
     return None
 
 
 def _load(path: str) -> Plan:
-    try:
-        plan = load_plan(path)
-    except PlanError as exc:
-        raise UserError(str(exc)) from None
+    plan = load_plan(path)
     check = check_plan(plan)
     if not check.ok:
         extra = f" (and {len(check.violations) - 1} more; see offboard plan check)" if len(check.violations) > 1 else ""
@@ -306,13 +296,6 @@ async def _builtin(
     except (TimeoutError, LinkError):
         raise FlightError("the built-in simulator started but sent no heartbeat within 10 s") from None
     return link, Vehicle(link)
-
-
-def _summary(log_path: Path) -> dict[str, Any]:
-    try:
-        return summarize(open_log(log_path))
-    except LogError as exc:
-        raise UserError(str(exc)) from None
 
 
 def _progress(line: str) -> None:

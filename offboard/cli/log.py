@@ -13,7 +13,6 @@ from pathlib import Path
 
 from offboard.cli import UserError
 from offboard.cli.replay import _open
-from offboard.log.schema import LogError
 from offboard.log.ulog import TRUTH, TRUTH_POSE, merge, read_ulog
 
 _SUSPECT_M = 0.5  # the same flight on one clock matches to millimetres (the position's own age); metres do not
@@ -52,10 +51,7 @@ def _merge(args: argparse.Namespace) -> int:
         if out == given.resolve():
             raise UserError(f"-o {args.output}: is an input file; write the merged log to another file")
     flight = _open(args.flight)
-    try:
-        result = merge(flight, read_ulog(args.ulog), args.output)
-    except LogError as exc:
-        raise UserError(str(exc)) from None
+    result = merge(flight, read_ulog(args.ulog), args.output)
     px4 = [(topic, n) for topic, n in result.channels if topic not in (TRUTH, TRUTH_POSE)]
     print(f"merged: {result.output}")
     print(f"flight: {result.flight_messages} messages from {args.flight}")

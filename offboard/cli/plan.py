@@ -13,7 +13,7 @@ import argparse
 import math
 
 from offboard.cli import UserError
-from offboard.plan import PlanCheck, PlanError, check_plan, load_plan
+from offboard.plan import PlanCheck, check_plan, load_plan
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -34,10 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _checked(path: str) -> PlanCheck:
-    try:
-        return check_plan(load_plan(path))
-    except PlanError as exc:
-        raise UserError(str(exc)) from None
+    return check_plan(load_plan(path))
 
 
 def _refuse_if_infeasible(result: PlanCheck) -> int:

@@ -18,12 +18,11 @@ from typing import TYPE_CHECKING
 
 from offboard.cli import UserError
 from offboard.link.url import LinkUrl, parse_url
-from offboard.log.plot import PlotError, new_figure, plot_flight
+from offboard.log.plot import new_figure, plot_flight
 from offboard.log.reader import FlightLog, open_log
-from offboard.log.schema import CONTROL, EVENTS, MAVLINK_IN, SETPOINT, STATE, LogError
+from offboard.log.schema import CONTROL, EVENTS, MAVLINK_IN, SETPOINT, STATE
 from offboard.log.summary import summarize
 from offboard.log.table import summary_table
-from offboard.plan.errors import PlanError
 from offboard.plan.load import load_plan
 from offboard.plan.model import Plan
 from offboard.replay import (
@@ -40,7 +39,7 @@ from offboard.replay import (
 )
 
 if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+    pass
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -91,28 +90,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     url, speed = _stream_target(args.to, args.speed)
     gains = dict(_gain(text) for text in args.gain)
-    other_plan = _load(args.plan) if args.plan is not None else None
-    figure = _figure(args.plot) if args.plot is not None else None
+    other_plan = load_plan(args.plan) if args.plan is not None else None
+    figure = new_figure(args.plot) if args.plot is not None else None
     if args.summary is not None and not args.summary.parent.is_dir():
         raise UserError(f"--summary {args.summary}: folder {args.summary.parent} does not exist")
 
     log = _open(args.log)
-    try:
-        summary = summarize(log)
-        print(summary_table(summary))
-        if args.rerun or gains or other_plan is not None:
-            result = _rerun(log, other_plan, gains)
-            summary["rerun"] = {**result.as_json(), "gains": gains, "plan_file": args.plan}
-            print(_rerun_line(result, gains, args.plan))
-        if figure is not None:
-            plot_flight(log, figure, args.plot)
-            print(f"plot: {args.plot}")
-        if args.summary is not None:
-            args.summary.write_text(json.dumps(summary, indent=2) + "\n")
-        if url is not None:
-            _restream(log, url, speed)
-    except (LogError, ReplayError, PlotError) as exc:
-        raise UserError(str(exc)) from None
+    summary = summarize(log)
+    print(summary_table(summary))
+    if args.rerun or gains or other_plan is not None:
+        result = _rerun(log, other_plan, gains)
+        summary["rerun"] = {**result.as_json(), "gains": gains, "plan_file": args.plan}
+        print(_rerun_line(result, gains, args.plan))
+    if figure is not None:
+        plot_flight(log, figure, args.plot)
+        print(f"plot: {args.plot}")
+    if args.summary is not None:
+        args.summary.write_text(json.dumps(summary, indent=2) + "\n")
+    if url is not None:
+        _restream(log, url, speed)
     return 0
 
 
@@ -143,28 +139,11 @@ def _gain(text: str) -> tuple[str, tuple[float, float, float]]:
         raise UserError(str(exc)) from None
 
 
-def _load(path: str) -> Plan:
-    try:
-        return load_plan(path)
-    except PlanError as exc:
-        raise UserError(str(exc)) from None
-
-
-def _figure(path: Path) -> Figure:
-    try:
-        return new_figure(path)
-    except PlotError as exc:
-        raise UserError(str(exc)) from None
-
-
 def _open(path: Path) -> FlightLog:
     """The log, with a recovery warning (a log a crash cut off) as one line on stderr."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        try:
-            log = open_log(path)
-        except LogError as exc:
-            raise UserError(str(exc)) from None
+        log = open_log(path)
     for w in caught:
         print(f"offboard: warning: {w.message}", file=sys.stderr)
     return log

@@ -9,7 +9,7 @@ import math
 from typing import TYPE_CHECKING
 
 from offboard.cli import UserError
-from offboard.log.plot import PlotError, new_figure
+from offboard.log.plot import new_figure
 from offboard.reproduce import CASES, Reproduction, simulate
 
 if TYPE_CHECKING:
@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if not 50.0 <= args.rate <= 100_000.0:
         raise UserError(f"--rate {args.rate:g}: must be between 50 and 100000 Hz")
-    figure = None if args.plot is None else _new_figure(args.plot)
+    figure = None if args.plot is None else new_figure(args.plot, size=(9, 10))
     result = simulate(CASES[args.case], dt=1.0 / args.rate)
     if figure is not None:
         _plot(result, figure, args.plot)
@@ -70,13 +70,6 @@ def _table(r: Reproduction) -> str:
     ex = "-" if r.final.ex_norm is None else f"{r.final.ex_norm:.3e} m"
     lines.append(f"final (t = {r.final.t:.2f} s): |e_x| = {ex}, Psi = {r.final.Psi:.3e}")
     return "\n".join(lines)
-
-
-def _new_figure(path: str) -> Figure:
-    try:
-        return new_figure(path, size=(9, 10))
-    except PlotError as exc:
-        raise UserError(str(exc)) from None
 
 
 def _plot(r: Reproduction, figure: Figure, path: str) -> None:

@@ -34,6 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import cast
 
+from offboard.errors import OffboardError
 from offboard.link.url import AnyUrl, LinkUrl, SerialUrl
 
 Address = tuple[str, int]
@@ -43,8 +44,10 @@ RETRY_FIRST_S = 0.1
 RETRY_MAX_S = 2.0
 
 
-class LinkError(Exception):
+class LinkError(OffboardError):
     """The link cannot do what was asked (bind, resolve, open, send, find an autopilot); the message is one line."""
+
+    exit_code = 1
 
 
 def _ignore(_: object) -> None:

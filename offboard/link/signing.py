@@ -37,6 +37,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.errors import OffboardError
+
 KEY_BYTES = 32
 SIGNING_EPOCH_UNIX_S = 1_420_070_400
 """2015-01-01 00:00:00 UTC in Unix seconds: the zero of signing timestamps."""
@@ -52,7 +54,7 @@ _HEX = frozenset(string.hexdigits)
 _EXPECTED = f"expected {2 * KEY_BYTES} hex digits ({KEY_BYTES} bytes)"
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(OffboardError, ValueError):
     """A signing key that cannot be used; the message is one line that names the source, never the key."""
 
 

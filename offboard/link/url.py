@@ -26,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, cast
 
+from offboard.errors import OffboardError
+
 Mode = Literal["udpin", "udpout", "tcpin", "tcpout"]
 _NET_MODES: tuple[Mode, ...] = ("udpin", "udpout", "tcpin", "tcpout")
 _SERIAL_SCHEMES = ("serial", "serial_flowcontrol")
@@ -49,7 +51,7 @@ _NOT_UDP = {
 MAX_BAUD = 20_000_000  # above any UART a flight controller has (PX4's fastest is 3 Mbaud); catches typos
 
 
-class LinkUrlError(ValueError):
+class LinkUrlError(OffboardError, ValueError):
     """A connection URL that cannot be used; the message is one line and quotes the URL."""
 
 

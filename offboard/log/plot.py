@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from offboard.control.setpoint import RateSetpoint
+from offboard.errors import OffboardError
 from offboard.log.reader import FlightLog
 from offboard.log.schema import (
     CONTROL,
@@ -37,7 +38,7 @@ _AXES = ("north", "east", "down")
 _RATES = ("roll", "pitch", "yaw")
 
 
-class PlotError(Exception):
+class PlotError(OffboardError):
     """The plot cannot be drawn or written; the message is one line for the user."""
 
 

@@ -32,6 +32,7 @@ from typing import Any
 
 from pymavlink.dialects.v20.common import mavlink_map
 
+from offboard.errors import OffboardError
 from offboard.geometry import Mat3, Quat, Vec3, rot_to_quat
 from offboard.reference import AttitudePoint, TrajectoryPoint
 from offboard.state import RigidBodyState
@@ -39,7 +40,7 @@ from offboard.state import RigidBodyState
 JsonSchema = dict[str, Any]
 
 
-class LogError(Exception):
+class LogError(OffboardError):
     """A flight log cannot be written or read; the message is one line that names the file."""
 
 
@@ -75,7 +76,8 @@ NED_IN_WORLD: Quat = (0.0, _H, _H, 0.0)
 
 
 class EventKind(enum.StrEnum):
-    """Event kinds with a meaning for the summary and the replay; other kinds are allowed and only displayed."""
+    """Every event kind the app records, each with its meaning for the summary and the replay. A log may hold
+    kinds this version does not know (a newer app's, or ``LEGACY_PLAN_STARTED``): they are read and displayed."""
 
     SEGMENT_START = "segment_start"  # fields: name, mode ("position" segments count for the position errors)
     SEGMENT_END = "segment_end"  # fields: name (optional: the next segment_start also ends a segment)
@@ -89,6 +91,12 @@ class EventKind(enum.StrEnum):
     ESTIMATE_RESET = "estimate_reset"  # fields: delta (NED m): the reference moved with the estimate's reset
     HANDED_OVER = "handed_over"  # fields: mode, armed: someone else took the vehicle; the app sends nothing more
     ESTIMATE_SETTLED = "estimate_settled"  # the estimate held still for a whole window before arming
+    PLAN_STARTED = "plan_started"  # fields: origin (local NED of the plan's zero, m), output (the --output override)
+    LINK = "link"  # the link to the autopilot was lost (text: for how long, on which URL)
+
+
+LEGACY_PLAN_STARTED = "takeoff"
+"""What logs before ``EventKind.PLAN_STARTED`` recorded for it (the same fields); the replay reads both."""
 
 
 REQUIRED_EVENT_FIELDS: Mapping[str, tuple[str, ...]] = {
@@ -98,6 +106,7 @@ REQUIRED_EVENT_FIELDS: Mapping[str, tuple[str, ...]] = {
     EventKind.FAILSAFE: ("reason",),
     EventKind.MODE: ("mode",),
     EventKind.STATUSTEXT: ("severity",),
+    EventKind.PLAN_STARTED: ("origin", "output"),
 }
 
 POSITION_MODE = "position"

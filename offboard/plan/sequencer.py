@@ -52,7 +52,7 @@ class SequencerOutput:
     ended); ``mode`` is the controller mode; ``reference`` is a TrajectoryPoint (position and velocity modes) or an
     AttitudePoint (attitude mode); ``thrust`` is the collective thrust in newtons for attitude mode (None otherwise);
     ``output`` is what to send PX4 (attitude or rates); ``events`` are this step's segment starts and ends;
-    ``action`` is None while the plan flies.
+    ``action`` is None while the plan flies; ``why`` says, as a sentence for the user, why the plan ended.
     """
 
     t: float
@@ -65,6 +65,7 @@ class SequencerOutput:
     thrust: float | None
     events: tuple[SegmentEvent, ...]
     action: Action | None = None
+    why: str | None = None
 
 
 def plan_origin(plan: Plan, start_position: Vec3) -> Vec3:
@@ -82,6 +83,7 @@ class Sequencer:
         self._active: BuiltSegment | None = None
         self._t0 = 0.0
         self._action: Action | None = None
+        self._why: str | None = None
         self._last: TrajectoryPoint | AttitudePoint | None = None
         self._shift: Vec3 = ZERO3  # estimate resets since the active segment was built (it was built before them)
         self._heading_shift = 0.0  # rad about NED z, likewise
@@ -119,11 +121,12 @@ class Sequencer:
             if reason is not None:
                 events.append(SegmentEvent("ended", active.index, active.segment.name, state.t, reason))
                 if reason == "timeout" and active.segment.on_timeout == "abort":
-                    self._finish("abort", state)
+                    why = f"segment '{active.segment.name}' timed out after {active.timeout:g} s (on_timeout = abort)"
+                    self._finish("abort", state, why)
                 elif active.index + 1 < len(self.plan.segments):
                     self._start(active.index + 1, state, events)
                 else:
-                    self._finish("done", state)
+                    self._finish("done", state, "the plan ran to its end")
         return self._output(state, tuple(events))
 
     def _switch(self, b: BuiltSegment, tau: float, state: RigidBodyState) -> EndReason | None:
@@ -153,13 +156,14 @@ class Sequencer:
     def _start(self, index: int, state: RigidBodyState, events: list[SegmentEvent]) -> None:
         try:
             built = build_segment(self.plan, index, self._join_state(state), self.origin, self._start_accel())
-        except ValueError:
-            self._finish("abort", state)
+        except ValueError as exc:
+            name = self.plan.segments[index].name
+            self._finish("abort", state, f"segment '{name}' cannot be flown from the vehicle's state: {exc}")
             return
         self._active, self._t0, self._shift, self._heading_shift = built, state.t, ZERO3, 0.0
         events.append(SegmentEvent("started", index, built.segment.name, state.t))
         if built.hands_over:
-            self._finish("land", state)
+            self._finish("land", state, f"segment '{built.segment.name}' hands the vehicle to the autopilot's landing")
 
     def _join_state(self, state: RigidBodyState) -> RigidBodyState:
         """Where the next segment starts: where the reference is, after a translational segment. Starting it from
@@ -173,10 +177,10 @@ class Sequencer:
         x = state.x if active.control == "velocity" else last.x
         return RigidBodyState(state.t, x, last.v, state.R, state.Omega)
 
-    def _finish(self, action: Action, state: RigidBodyState) -> None:
+    def _finish(self, action: Action, state: RigidBodyState, why: str) -> None:
         self._active, self._t0 = build_hold(self.plan, state, self._start_accel()), state.t
         self._shift, self._heading_shift = ZERO3, 0.0
-        self._action = action
+        self._action, self._why = action, why
 
     def _output(self, state: RigidBodyState, events: tuple[SegmentEvent, ...]) -> SequencerOutput:
         b = self._active
@@ -196,6 +200,7 @@ class Sequencer:
             thrust=b.thrust,
             events=events,
             action=self._action,
+            why=self._why,
         )
 
 
