@@ -19,7 +19,8 @@ from offboard.reference import TrajectoryPoint
 from offboard.state import RigidBodyState
 
 DESIGN_KEYS = ["completed", "plan", "vehicle_time_s", "wall_time_s", "rms_position_error_m", "max_position_error_m",
-               "segments", "setpoints_sent", "setpoint_rate_hz", "loop_latency_ms", "failsafes", "log"]  # fmt: skip
+               "segments", "setpoints_sent", "setpoint_rate_hz", "loop_latency_ms", "failsafes", "counters",
+               "log"]  # fmt: skip
 SEGMENT_KEYS = ["name", "mode", "duration_s", "rms_position_error_m", "max_position_error_m", "mean_thrust"]
 
 

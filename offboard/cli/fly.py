@@ -24,6 +24,7 @@ from offboard.link.transport import LinkError, MavlinkLink
 from offboard.link.url import AnyUrl, SerialUrl, parse_link_url
 from offboard.log.reader import open_log
 from offboard.log.recorder import Recorder
+from offboard.log.schema import EventKind
 from offboard.log.summary import summarize
 from offboard.log.table import summary_table
 from offboard.plan.feasibility import check_plan
@@ -274,6 +275,12 @@ async def _fly(
                 for sig in (signal.SIGINT, signal.SIGTERM):
                     loop.remove_signal_handler(sig)
                 vehicle.close()
+                recorder.event(
+                    EventKind.COUNTERS,
+                    "what the link and the telemetry counted",
+                    link=link.counters.as_dict(),
+                    telemetry=vehicle.counters.as_dict(),
+                )
 
 
 async def _builtin(

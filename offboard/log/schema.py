@@ -93,6 +93,7 @@ class EventKind(enum.StrEnum):
     ESTIMATE_SETTLED = "estimate_settled"  # the estimate held still for a whole window before arming
     PLAN_STARTED = "plan_started"  # fields: origin (local NED of the plan's zero, m), output (the --output override)
     LINK = "link"  # the link to the autopilot was lost (text: for how long, on which URL)
+    COUNTERS = "counters"  # fields: link, telemetry: what the link and the vehicle counted, at the end of the flight
 
 
 LEGACY_PLAN_STARTED = "takeoff"
@@ -107,6 +108,7 @@ REQUIRED_EVENT_FIELDS: Mapping[str, tuple[str, ...]] = {
     EventKind.MODE: ("mode",),
     EventKind.STATUSTEXT: ("severity",),
     EventKind.PLAN_STARTED: ("origin", "output"),
+    EventKind.COUNTERS: ("link", "telemetry"),
 }
 
 POSITION_MODE = "position"

@@ -17,6 +17,8 @@ Definitions (docs/logs.md has the event contract the runner follows):
   last, i.e. the rate the autopilot saw (``null`` with fewer than two).
 - ``loop_latency_ms``: percentiles of the recorded telemetry receive -> setpoint send times (linear interpolation).
 - ``completed``: a ``plan_completed`` event and no ``plan_aborted``. ``failsafes``: every ``failsafe`` event.
+- ``counters``: the fields of the last ``counters`` event (``link``: what the link read, sent and dropped;
+  ``telemetry``: the samples the vehicle made and the messages it rejected), or null in a log without one.
 - Against ground truth, when the log has it (``offboard log merge`` puts SIH's truth on ``/px4/truth``; without
   that, the simulator's HIL_STATE_QUATERNION in the received datagrams, :mod:`offboard.log.truth`):
   ``rms_position_error_truth_m`` and ``max_position_error_truth_m``, top level and per segment, over the same
@@ -64,6 +66,7 @@ SUMMARY_KEYS = (
     "setpoint_rate_hz",
     "loop_latency_ms",
     "failsafes",
+    "counters",
     "log",
 )
 _SEGMENT_CLOSERS = (EventKind.SEGMENT_START, EventKind.SEGMENT_END, EventKind.PLAN_COMPLETED, EventKind.PLAN_ABORTED)
@@ -132,6 +135,7 @@ def summarize_records(
     setpoint_times: list[float] = []
     latencies_s: list[float] = []
     failsafes: list[dict[str, Any]] = []
+    counters: dict[str, Any] | None = None
     completed = aborted = False
     for record in records:
         match record:
@@ -167,6 +171,8 @@ def summarize_records(
                     aborted = True
                 elif kind == EventKind.FAILSAFE:
                     failsafes.append({"vehicle_time_s": t, "reason": fields.get("reason"), "text": text})
+                elif kind == EventKind.COUNTERS:
+                    counters = dict(fields)
 
     t_end = _finite_or(t_last, 0.0)
     all_squared = [e2 for s in segments if s.mode == POSITION_MODE for e2 in s.squared_errors]
@@ -195,6 +201,7 @@ def summarize_records(
         "setpoint_rate_hz": (n - 1) / span if span > 0.0 else None,
         "loop_latency_ms": latency,
         "failsafes": failsafes,
+        "counters": counters,
         "log": log,
     }
 
