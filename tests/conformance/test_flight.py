@@ -256,12 +256,12 @@ def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[f
     return t90 - t10, max(0.0, peak - 1.0)
 
 
-PX4_ESTIMATE_ERRORS = {"position horizontal": 0.051, "position down": 0.087, "velocity horizontal": 0.110,
-                       "velocity down": 0.093}  # fmt: skip
+PX4_ESTIMATE_ERRORS = {"position horizontal": 0.051, "position down": 0.078, "velocity horizontal": 0.114,
+                       "velocity down": 0.086}  # fmt: skip
 """RMS of PX4's estimate minus SIH's truth (m, m/s; horizontal: north and east pooled; each less its mean),
-climbing and hovering with the tier's EKF2 parameters: the mean of three flights on PX4 v1.15 SIH (the app's hover
-and circle, this script). From one flight to the next PX4's figures move by up to 2x (north position 0.023-0.060
-m, east velocity 0.10-0.17 m/s), hence :data:`ESTIMATE_FACTOR`."""
+climbing and hovering with the tier's EKF2 parameters: the mean of four flights on PX4 v1.15 SIH (the app's hover
+and circle, this script twice). From one flight to the next PX4's figures move by up to 2x (position down
+0.051-0.108 m, velocity down 0.065-0.113 m/s), hence :data:`ESTIMATE_FACTOR`."""
 ESTIMATE_FACTOR = 2.0
 
 
