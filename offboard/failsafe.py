@@ -1,10 +1,10 @@
 """The app's own failsafes, as pure checks of one control step against the plan's limits.
 
-The runner runs these checks after every controller step and, on a reason, stops streaming setpoints and
-commands Hold (PX4's AUTO.LOITER): a vehicle leaving its geofence, climbing through its ceiling, tilting far
-beyond what the plan allows or demanding more thrust than it has for a sustained time is not going to finish the
-plan safely, and PX4's own position controller is the better pilot from there. Stale telemetry and exceptions are
-caught by the runner itself (they have no step to check).
+The runner runs these checks after every controller step (:func:`check_step`, all of them in order) and, on a
+reason, stops streaming setpoints and commands Hold (PX4's AUTO.LOITER): a vehicle leaving its geofence, climbing
+through its ceiling, tilting far beyond what the plan allows or demanding more thrust than it has for a sustained
+time is not going to finish the plan safely, and PX4's own position controller is the better pilot from there.
+Stale telemetry and exceptions are caught by the runner itself (they have no step to check).
 
 Margins: the feasibility check already held the *reference* to the limits before flight; these checks are on the
 *vehicle*, which deviates from the reference by its tracking error, so each limit has a margin that normal
@@ -17,7 +17,9 @@ import math
 from dataclasses import dataclass
 
 from offboard.geometry import Vec3
+from offboard.pipeline import Step
 from offboard.plan.model import Limits
+from offboard.reference import TrajectoryPoint
 from offboard.state import RigidBodyState
 
 GEOFENCE_MARGIN_M = 1.0
@@ -131,14 +133,59 @@ def _finite(value: object) -> bool:
     return True
 
 
+@dataclass(frozen=True, slots=True)
+class Watches:
+    """What the step checks carry from one control step to the next."""
+
+    thrust: ThrustWatch = ThrustWatch()
+    ground: GroundWatch = GroundWatch()
+
+
+@dataclass(frozen=True, slots=True)
+class StepContext:
+    """What a step is checked against besides the step itself: the plan's origin (moved with the estimate's
+    resets, as the reference is), its limits, the vehicle's maximum thrust (N) and the plan's hover thrust
+    (normalised), and whether the autopilot's land detector says ON_GROUND."""
+
+    origin: Vec3
+    limits: Limits
+    max_thrust: float
+    plan_hover_thrust: float
+    on_ground: bool
+
+
+def check_step(watches: Watches, step: Step, state: RigidBodyState, ctx: StepContext) -> tuple[Watches, str | None]:
+    """Every failsafe check of one control step, in order: a non-finite controller output, the geofence and the
+    altitude, the tilt, sustained thrust saturation, the hover-thrust response (in the air), and a vehicle on the
+    ground that a position reference has in the air. The first reason found (None: fly on), and the watches for
+    the next step."""
+    out, mode = step.control, step.sequence.mode
+    bad = non_finite({"thrust f": out.f, "R_c": out.R_c, "Omega_c": out.Omega_c, "e_x": out.e_x})
+    if bad is not None:
+        return watches, bad
+    reason = check_position(state, ctx.origin, ctx.limits) or check_attitude(state, mode, ctx.limits)
+    if reason is not None:
+        return watches, reason
+    thrust, reason = check_thrust(watches.thrust, state.t, out.f, ctx.max_thrust)
+    if reason is None and step.hover_thrust.in_air:
+        reason = check_response(step.hover_thrust.hover_thrust, ctx.plan_hover_thrust)
+    ground, ref = watches.ground, step.sequence.reference
+    if reason is None and mode == "position" and isinstance(ref, TrajectoryPoint):
+        ground, reason = check_ground(ground, state.t, ctx.on_ground, ctx.origin[2] - ref.x[2])
+    return Watches(thrust, ground), reason
+
+
 __all__ = [
     "HOVER_BAND",
     "GroundWatch",
+    "StepContext",
     "ThrustWatch",
+    "Watches",
     "check_attitude",
     "check_ground",
     "check_position",
     "check_response",
+    "check_step",
     "check_thrust",
     "non_finite",
     "tilt_of",

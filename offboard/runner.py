@@ -40,16 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.errors import OffboardError
 from offboard.estimate import PositionSample, SettleCriteria, unsettled
-from offboard.failsafe import (
-    GroundWatch,
-    ThrustWatch,
-    check_attitude,
-    check_ground,
-    check_position,
-    check_response,
-    check_thrust,
-    non_finite,
-)
+from offboard.failsafe import StepContext, Watches, check_step
 from offboard.geometry import Vec3, norm
 from offboard.link.commands import CommandTimeout
 from offboard.link.queue import DropOldestQueue
@@ -61,7 +52,6 @@ from offboard.pipeline import ControlPipeline, Step
 from offboard.plan.build import yaw_of_attitude
 from offboard.plan.model import LandRef, Output, Plan
 from offboard.plan.sequencer import plan_origin
-from offboard.reference import TrajectoryPoint
 from offboard.state import RigidBodyState
 from offboard.vehicle import CommandRefused, Vehicle, VehicleTimeout
 
@@ -153,7 +143,7 @@ class Flight:
         self._prestream_done = asyncio.Event()
         self._interrupted: asyncio.Future[object] = asyncio.get_running_loop().create_future()
         self._prestream_from: float | None = None
-        self._thrust_watch = ThrustWatch()
+        self._watches = Watches()  # what the failsafe checks carry from step to step
         self._interrupts = 0
         self._land_task: asyncio.Future[None] | None = None
         self._last_flush_t = -math.inf
@@ -163,7 +153,6 @@ class Flight:
         self._positions: deque[PositionSample] = deque(maxlen=_POSITIONS_KEPT)
         self._settle_check = asyncio.Event()
         self._ready = False
-        self._ground_watch = GroundWatch()
         # Take-over watch: the mode the app expects (None when it expects nothing), whether the heartbeat has shown
         # it and arming since, and what happened once someone else took the vehicle.
         self._expected_mode: str | None = None
@@ -543,25 +532,16 @@ class Flight:
             self._end(Ending(seq.action), seq.why or seq.name)
 
     def _check(self, step: Step, state: RigidBodyState) -> str | None:
-        out, mode = step.control, step.sequence.mode
-        bad = non_finite({"thrust f": out.f, "R_c": out.R_c, "Omega_c": out.Omega_c, "e_x": out.e_x})
-        if bad is not None:
-            return bad
-        pipeline = self.pipeline
+        pipeline, ess = self.pipeline, self.vehicle.extended_sys_state
         assert pipeline is not None
-        origin = pipeline.sequencer.origin  # moved by the estimate's resets, as the reference is
-        limits = self.plan.limits
-        reason = check_position(state, origin, limits) or check_attitude(state, mode, limits)
-        if reason is not None:
-            return reason
-        self._thrust_watch, reason = check_thrust(self._thrust_watch, state.t, out.f, pipeline.thrust_model.max_thrust)
-        if reason is None and step.hover_thrust.in_air:
-            reason = check_response(step.hover_thrust.hover_thrust, pipeline.plan_hover_thrust)
-        ess = self.vehicle.extended_sys_state
-        ref = step.sequence.reference
-        if reason is None and mode == "position" and isinstance(ref, TrajectoryPoint):
-            on_ground = ess is not None and ess.landed == "ON_GROUND"
-            self._ground_watch, reason = check_ground(self._ground_watch, state.t, on_ground, origin[2] - ref.x[2])
+        ctx = StepContext(
+            origin=pipeline.sequencer.origin,
+            limits=self.plan.limits,
+            max_thrust=pipeline.thrust_model.max_thrust,
+            plan_hover_thrust=pipeline.plan_hover_thrust,
+            on_ground=ess is not None and ess.landed == "ON_GROUND",
+        )
+        self._watches, reason = check_step(self._watches, step, state, ctx)
         return reason
 
 

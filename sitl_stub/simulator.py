@@ -18,8 +18,9 @@ TIMESYNC requests (``tc1 == 0``) are answered with the vehicle's time, PING requ
 Each control tick the commander runs on the estimate (:mod:`sitl_stub.estimator`; the truth with the estimator
 off), as PX4's modes do, and chooses the plant's command, whose position setpoints are moved by the estimate's
 error so that the plant's controller, which holds the truth, flies the estimate; the telemetry due goes out (of
-the estimate), and the physics advances one tick; :mod:`sitl_stub.clock` paces the ticks. Messages are handled as they arrive,
-against the state at the current tick. docs/simulator.md describes the warm-up, the links and the estimator.
+the estimate), and the physics advances one tick; :mod:`sitl_stub.clock` paces the ticks. Messages are handled as
+they arrive, against the state at the current tick. docs/simulator.md describes the warm-up, the links and the
+estimator.
 
 Only messages addressed to the vehicle act (PX4's rule): SET_ATTITUDE_TARGET, SET_MODE and the parameter protocol
 for another system or component are ignored and counted as ``foreign``; the sender's own ids do not matter, except
