@@ -1,6 +1,6 @@
 """On the ground: identity, health through boot, the onboard link's streams and their control, command answers, the
-parameter protocol and the modes a disarmed vehicle accepts. One scripted session per backend (``ground``); the
-expectations are PX4 v1.15 SIH's, measured (docs/fidelity.md has the table)."""
+parameter protocol, the modes a disarmed vehicle accepts and where it arms once ready. One scripted session per
+backend (``ground``); the expectations are PX4 v1.15 SIH's, measured (docs/fidelity.md has the table)."""
 
 from __future__ import annotations
 
@@ -47,6 +47,7 @@ class Ground:
     reported_interval: Message | None = None
     modes: dict[str, tuple[int, int, int, int]] = field(default_factory=dict)  # result, base, custom, status
     odometry: list[tuple[float, float, float, float, int]] = field(default_factory=list)  # t, x, y, z, resets
+    arming: dict[str, tuple[int, bool, str]] = field(default_factory=dict)  # mode -> ack result, armed, texts
 
 
 def _command(g: Ground, b: Backend, name: str, command: int, *params: float, linger_s: float = 0.0) -> list[Received]:
@@ -112,6 +113,22 @@ def ground(backend: Backend) -> Ground:
         _command(g, backend, name, mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub)
         hb = _heartbeat_after(backend)
         g.modes[name] = (g.acks[name].result, hb.base_mode, hb.custom_mode, hb.system_status)
+    # Once ready: arming in each mode a disarmed vehicle takes, with no setpoint stream and no joystick; disarmed
+    # again where it armed. Then the commands that make no sense disarmed.
+    for name, main, sub in (("offboard", 6, 0), ("posctl", 3, 0), ("land", 4, 6), ("hold", 4, 3)):
+        _command(g, backend, f"to {name}", mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub)
+        _heartbeat_after(backend)
+        _command(g, backend, f"arm in {name}", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
+        armed = bool(_heartbeat_after(backend).base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        g.arming[name] = (g.acks[f"arm in {name}"].result, armed, "".join(g.texts[f"arm in {name}"]))
+        if armed:
+            _command(g, backend, f"disarm in {name}", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            _heartbeat_after(backend)
+    for name, command in (
+        ("disarm, disarmed", mavlink.MAV_CMD_COMPONENT_ARM_DISARM),
+        ("land, disarmed", mavlink.MAV_CMD_NAV_LAND),
+    ):
+        _command(g, backend, name, command, *((0,) if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM else ()))
     return g
 
 
@@ -224,3 +241,20 @@ def test_modes_a_disarmed_vehicle_takes(ground: Ground):
         "land": (0, 29, LAND, UNINIT),
         "hold": (0, 29, LOITER, STANDBY),
     }
+
+
+REFUSED = "Arming denied: Resolve system health failures first\t"  # PX4 v1.15 gives every refusal this text
+ARMING_ONCE_READY = {
+    "offboard": (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, False, REFUSED),  # no setpoint stream
+    "posctl": (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, False, REFUSED),  # no joystick
+    "land": (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, False, REFUSED),  # a mode that does not allow arming
+    "hold": (mavlink.MAV_RESULT_ACCEPTED, True, "Armed by external command\t"),
+}
+"""Ack result, armed at the next heartbeat, and the STATUSTEXT a ground station is sent (measured on PX4 v1.15 SIH)."""
+
+
+def test_arming_once_ready_in_each_mode_and_commands_that_need_an_armed_vehicle(ground: Ground):
+    assert ground.arming == ARMING_ONCE_READY
+    # disarming a disarmed vehicle, and landing one: both ACCEPTED, nothing happens
+    assert ground.acks["disarm, disarmed"].result == mavlink.MAV_RESULT_ACCEPTED
+    assert ground.acks["land, disarmed"].result == mavlink.MAV_RESULT_ACCEPTED
