@@ -138,7 +138,7 @@ class Estimator:
     startup_offset_std: Vec3 = (5.0, 5.0, 1.0)  # m per NED axis: the estimate before GPS fusion (reset at warm-up end)
     position_error_std: Vec3 = (0.045, 0.065, 0.07)  # m per NED axis: the position error, Gauss-Markov
     position_error_time_constant: float = field(default=1.3, metadata=_POSITIVE)  # s
-    velocity_error_std: Vec3 = (0.06, 0.13, 0.1)  # m/s per NED axis: the velocity error, apart from the position's
+    velocity_error_std: Vec3 = (0.055, 0.115, 0.09)  # m/s per NED axis: the velocity error, apart from the position's
     velocity_error_time_constant: float = field(default=0.9, metadata=_POSITIVE)  # s
     position_noise_std: float = 0.001  # m per axis, white per tick
     velocity_noise_std: float = 0.003  # m/s per axis, white per tick

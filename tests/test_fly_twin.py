@@ -8,9 +8,9 @@ from __future__ import annotations
 import pytest
 from flight_helpers import PLANS, fly
 
-PX4_RMS_M = {"hover": 0.121, "circle": 0.114, "figure8": 0.128}
-"""The app's RMS error against PX4's estimate, mean of three tier runs on 2026-12-20 (hover 13.3, 12.6 and 10.5 cm;
-circle 14.0, 9.5 and 10.8 cm with rates output; figure-8 11.8, 12.9 and 13.6 cm)."""
+PX4_RMS_M = {"hover": 0.113, "circle": 0.110, "figure8": 0.122}
+"""The app's RMS error against PX4's estimate, mean of the tier's runs on 2026-12-20 (hover 13.3, 12.6, 10.5, 8.8 and
+11.5 cm; circle 14.0, 9.5, 10.8, 8.8 and 11.7 cm with rates output; figure-8 11.8, 12.9, 13.6 and 10.5 cm)."""
 PX4_HOVER_THRUST = 0.4920  # the hover plan's hold on PX4 (mean of the setpoints sent; 0.4916 and 0.4923 measured)
 OUTPUT = {"hover": "attitude", "circle": "rates", "figure8": "attitude"}
 

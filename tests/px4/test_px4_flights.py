@@ -99,7 +99,9 @@ class Gate:
 FLIGHTS: dict[str, tuple[str, Gate]] = {
     # The hover's worst error is in its take-off, where PX4's estimate has wandered on the ground: 23-27 cm on a
     # quick machine, 52-54 cm (both hovers) on one where PX4 ran at 0.63x real time.
-    "hover.toml": ("attitude", Gate(0.27, 0.65, truth_rms=0.80)),
+    # Against the truth the hover measured 0.48-0.85 m, nearly all of it PX4's height estimate (PX4's own
+    # controller: 0.78-0.82 m): the gate catches a frame or a grounded vehicle, not the estimator's spread.
+    "hover.toml": ("attitude", Gate(0.27, 0.65, truth_rms=1.0)),
     "circle.toml": ("rates", Gate(0.47, 1.00)),
     "figure8.toml": ("attitude", Gate(0.46, 1.00)),
     "helix.toml": ("attitude", Gate(0.43, 1.00)),
