@@ -38,6 +38,7 @@ from typing import Any, Literal
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.control.setpoint import AttitudeSetpoint
 from offboard.errors import OffboardError
 from offboard.estimate import PositionSample, SettleCriteria, unsettled
 from offboard.failsafe import StepContext, Watches, check_step
@@ -362,14 +363,15 @@ class Flight:
             else:
                 self._end(Ending.ABORT, reason)
 
-    def _note_vehicle_state(self) -> None:
+    def _note_vehicle_state(self, t: float) -> None:
+        """Mode and arming changes into the log, at the vehicle time ``t`` of the sample that found them."""
         v = self.vehicle
         if v.mode != self._last_mode and v.mode is not None:
             self._last_mode = v.mode
-            self.recorder.event(EventKind.MODE, v.mode, mode=v.mode)
+            self.recorder.event(EventKind.MODE, v.mode, t=t, mode=v.mode)
         if v.heartbeat is not None and v.armed != self._last_armed:
             self._last_armed = v.armed
-            self.recorder.event(EventKind.ARMED if v.armed else EventKind.DISARMED)
+            self.recorder.event(EventKind.ARMED if v.armed else EventKind.DISARMED, t=t)
         self._check_take_over()
 
     def _check_take_over(self) -> None:
@@ -442,8 +444,7 @@ class Flight:
 
     def _on_sample(self, sample: ControlSample) -> None:
         state = sample.state
-        self.recorder.state(state)
-        self._note_vehicle_state()
+        self._note_vehicle_state(state.t)
         if self.phase == "idle":
             self._idle_setpoint(sample)
         elif self.phase == "flying":
@@ -451,6 +452,9 @@ class Flight:
                 self._fly_step(sample)
             except Exception as exc:  # any failure of a control step must end in Hold, logged with its cause
                 self._failsafe(f"control step failed: {type(exc).__name__}: {exc}", state.t)
+                self.recorder.step(state)
+        else:
+            self.recorder.step(state)
         if state.t - self._last_flush_t >= FLUSH_EVERY_S:
             # After the setpoint is out, so the checkpoint never delays it: in lockstep the simulator computes the
             # next tick meanwhile. It also bounds the recorder's backlog when the loop outruns the writer.
@@ -464,8 +468,9 @@ class Flight:
             self._settle_check.set()
         yaw = yaw_of_attitude(state.R)
         q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        sent = self.vehicle.send_attitude_target(_ms(state.t), q, (0.0, 0.0, 0.0), 0.0, 7)
-        self.recorder.setpoint(7, q, (0.0, 0.0, 0.0), 0.0, sent - sample.rx_time)
+        setpoint = AttitudeSetpoint(q, 0.0)
+        sent = self.vehicle.send_attitude_target(_ms(state.t), q, (0.0, 0.0, 0.0), 0.0, setpoint.TYPE_MASK)
+        self.recorder.step(state, setpoint=setpoint, latency_s=sent - sample.rx_time)
         if not self._ready:
             return
         if self._prestream_from is None:
@@ -513,15 +518,21 @@ class Flight:
         reason = self._check(step, state)
         if reason is not None:
             self._failsafe(reason, state.t)
+            self.recorder.step(state)
             return
-        self.recorder.reference(seq.reference, seq.name)
-        self.recorder.control(step.control)
-        self.recorder.hover_thrust(step.hover_thrust)
         sp = step.setpoint
         q = getattr(sp, "q", (1.0, 0.0, 0.0, 0.0))
         rates = getattr(sp, "rates", (0.0, 0.0, 0.0))
         sent = self.vehicle.send_attitude_target(_ms(state.t), q, rates, sp.thrust, sp.TYPE_MASK)
-        self.recorder.setpoint(sp.TYPE_MASK, q, rates, sp.thrust, sent - sample.rx_time)
+        self.recorder.step(
+            state,
+            setpoint=sp,
+            latency_s=sent - sample.rx_time,
+            segment=seq.name,
+            reference=seq.reference,
+            control=step.control,
+            hover_thrust=step.hover_thrust,
+        )
         if self.status is not None and state.t - self._last_status_t >= STATUS_PERIOD_S:
             self._last_status_t = state.t
             error = norm(step.control.e_x) if seq.mode == "position" else math.nan

@@ -37,7 +37,7 @@ from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import mcap
 from mcap.writer import CompressionType, Writer
@@ -76,6 +76,17 @@ class ControlOutputLike(Protocol):
     e_R: Vec3
     e_Omega: Vec3
     Psi: float
+
+
+class SetpointLike(Protocol):
+    """What :meth:`Recorder.step` reads of a setpoint (``offboard.control.setpoint``'s have ``q`` or ``rates``)."""
+
+    TYPE_MASK: ClassVar[int]
+    thrust: float
+
+
+_LEVEL: Quat = (1.0, 0.0, 0.0, 0.0)
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
 class LinkFrame(Protocol):
@@ -187,6 +198,32 @@ class Recorder:
         """A datagram as the link hands it over (``MavlinkLink(..., on_frame=recorder.frame)``)."""
         handler = self._write_mavlink_in if frame.direction == "rx" else self._write_mavlink_out
         self._append((handler, round(frame.time * 1e9) + self._epoch_ns, bytes(frame.data)))
+
+    def step(
+        self,
+        state: RigidBodyState,
+        *,
+        setpoint: SetpointLike | None = None,
+        latency_s: float = math.nan,
+        segment: str = "",
+        reference: TrajectoryPoint | AttitudePoint | None = None,
+        control: ControlOutputLike | None = None,
+        hover_thrust: HoverThrustTracker | None = None,
+    ) -> None:
+        """One control step, recorded in one call: the state the controller used and, where the step produced them,
+        the reference of ``segment``, the controller's output, the hover-thrust estimator and the SET_ATTITUDE_TARGET
+        sent (``latency_s``: telemetry receive -> setpoint send, s). Call it after the setpoint is out."""
+        self.state(state)
+        if reference is not None:
+            self.reference(reference, segment)
+        if control is not None:
+            self.control(control)
+        if hover_thrust is not None:
+            self.hover_thrust(hover_thrust)
+        if setpoint is not None:
+            q = getattr(setpoint, "q", _LEVEL)
+            rates = getattr(setpoint, "rates", _ZERO3)
+            self.setpoint(setpoint.TYPE_MASK, q, rates, setpoint.thrust, latency_s)
 
     def state(self, state: RigidBodyState) -> None:
         """The state the controller uses; its vehicle time also stamps the step's reference, control and setpoint."""
@@ -445,4 +482,4 @@ class Recorder:
         done.set()
 
 
-__all__ = ["ControlOutputLike", "EventKind", "LinkFrame", "Recorder"]
+__all__ = ["ControlOutputLike", "EventKind", "LinkFrame", "Recorder", "SetpointLike"]
