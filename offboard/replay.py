@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from offboard.control.lee import Gains
+from offboard.control.lee import ControlOutput, Gains
 from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint
 from offboard.errors import OffboardError
 from offboard.geometry import ZERO3, Mat3, Quat, Vec3, rot_to_quat
@@ -85,7 +85,7 @@ class RecordedStep:
     """One control step of the live flight: the state the pipeline ran on, and what it computed and sent."""
 
     state: RigidBodyState
-    control: ControlRecord
+    control: ControlOutput
     setpoint: SetpointRecord
 
 
@@ -108,7 +108,7 @@ def recorded_flight(records: Iterable[Record]) -> RecordedFlight:
     first: RigidBodyState | None = None
     started: EventRecord | None = None
     state: RigidBodyState | None = None
-    control: ControlRecord | None = None
+    control: ControlOutput | None = None
     steps: list[RecordedStep] = []
     for record in records:
         match record:
@@ -116,8 +116,8 @@ def recorded_flight(records: Iterable[Record]) -> RecordedFlight:
                 state, control = s, None
                 if first is None:
                     first = s
-            case ControlRecord():
-                control = record if state is not None else None
+            case ControlRecord(control=c):
+                control = c if state is not None else None
             case SetpointRecord():
                 if control is not None and state is not None:
                     steps.append(RecordedStep(state, control, record))

@@ -20,11 +20,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fake_autopilot import ManualClock
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
+from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from pymavlink.dialects.v20 import common as mavlink
-from test_log_recorder import ManualClock
 
 from offboard.cli import main
+from offboard.control.setpoint import AttitudeSetpoint
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind
 from offboard.log.ulog import (
@@ -158,13 +161,17 @@ def record_flight(path: Path) -> list[float]:
             t = vehicle_time(k)
             att = mavlink.MAVLink_attitude_quaternion_message(round(t * 1000), 1.0, 0, 0, 0, 0, 0, 0, [0.0] * 4)
             rec.mavlink_in(clock.t, att.pack(vehicle))
-            rec.state(RigidBodyState(t, (0.0, 0.0, -1.0)))
             if k == 0:
-                rec.event(EventKind.SEGMENT_START, "climb", name="climb", mode="position")
+                rec.event(EventKind.SEGMENT_START, "climb", t=t, name="climb", mode="position")
             if k == CLIMB_STEPS:
-                rec.event(EventKind.SEGMENT_START, "drift", name="drift", mode="velocity")
-            rec.reference(TrajectoryPoint(x=(0.0, 0.0, -1.0)), "climb" if k < CLIMB_STEPS else "drift")
-            rec.setpoint(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, 1e-3)
+                rec.event(EventKind.SEGMENT_START, "drift", t=t, name="drift", mode="velocity")
+            rec.step(
+                RigidBodyState(t, (0.0, 0.0, -1.0)),
+                setpoint=AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5),
+                latency_s=1e-3,
+                segment="climb" if k < CLIMB_STEPS else "drift",
+                reference=TrajectoryPoint(x=(0.0, 0.0, -1.0)),
+            )
             times.append(t)
         clock.t = 100.601  # the log's span ends just after vehicle time 20.30 s
         rec.event(EventKind.PLAN_COMPLETED, "plan completed")
@@ -193,12 +200,12 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> FlightFiles:
 def read_all(path: Path) -> tuple[dict, list, dict, list]:
     """(topic -> (schema name, schema, messages [(log_time, data)])), file-order (topic, log_time, data),
     metadata, attachments (name, media type, data), with the plain mcap reader."""
-    channels: dict[str, tuple[str, dict, list]] = {}
+    channels: dict[str, tuple[str, bytes, list]] = {}
     order = []
     with open(path, "rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages(log_time_order=False):
-            entry = channels.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
+            entry = channels.setdefault(channel.topic, (schema.name, schema.data, []))
             entry[2].append((message.log_time, message.data))
             order.append((channel.topic, message.log_time, message.data))
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -267,7 +274,8 @@ def test_px4_topics_are_on_the_flight_timeline_inside_its_span(files: FlightFile
 
 def test_px4_messages_carry_the_ulog_values_under_a_schema_of_its_fields(files: FlightFiles) -> None:
     merged, *_ = read_all(files.merged)
-    name, schema, messages = merged["/px4/vehicle_local_position_groundtruth"]
+    name, schema_data, messages = merged["/px4/vehicle_local_position_groundtruth"]
+    schema = json.loads(schema_data)
     assert name == schema["title"] == "px4.vehicle_local_position_groundtruth"
     assert list(schema["properties"]) == [
         "timestamp", "x", "y", "z", "vx", "vy", "vz", "ref_lat", "ref_lon", "ref_alt", "xy_global", "z_global",
@@ -279,39 +287,49 @@ def test_px4_messages_carry_the_ulog_values_under_a_schema_of_its_fields(files: 
     first = json.loads(messages[0][1])
     assert first["x"] == float(np.float32(10.1)) and first["z"] == float(np.float32(-1.5 - 0.2 * -0.05))
     assert (first["ref_lat"], first["ref_lon"], first["ref_alt"]) == SIH_ORIGIN and first["xy_global"] is True
-    _, att_schema, att = merged["/px4/vehicle_attitude_groundtruth"]
-    assert att_schema["properties"]["q"] == {
+    _, att_schema_data, att = merged["/px4/vehicle_attitude_groundtruth"]
+    assert json.loads(att_schema_data)["properties"]["q"] == {
         "type": "array", "items": {"type": "number", "description": "float"}, "minItems": 4, "maxItems": 4,
     }  # fmt: skip
     assert json.loads(att[0][1])["q"] == [float(np.float32(v)) for v in TRUTH_Q]
     out0 = [json.loads(d) for _, d in merged["/px4/actuator_outputs"][2]]
     out1 = [json.loads(d) for _, d in merged["/px4/actuator_outputs_1"][2]]
     assert out0[0]["output"] == [1500.0] * 4 and out0[0]["noutputs"] == 4
-    assert out1[0]["output"] == [1000.0, 1000.0, 1000.0, None]  # NaN is JSON null, as in the flight log
+    assert out1[0]["output"] == [1000.0, 1000.0, 1000.0, None]  # NaN is JSON null
+
+
+def decoded(path: Path, *topics: str) -> dict[str, list]:
+    """topic -> [(log time, decoded message)], by the mcap project's own ROS 1 and protobuf decoders."""
+    out: dict[str, list] = {t: [] for t in topics}
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[Ros1DecoderFactory(), ProtobufDecoderFactory()])
+        for _, channel, message, value in reader.iter_decoded_messages(topics=list(topics), log_time_order=False):
+            out[channel.topic].append((message.log_time, value))
+    return out
 
 
 def test_the_truth_is_a_vehicle_state_in_the_estimator_frame_and_a_pose_for_the_3d_panel(files: FlightFiles) -> None:
     merged, *_ = read_all(files.merged)
-    name, _, truth = merged["/px4/truth"]
-    assert name == "offboard.VehicleState" == merged["/vehicle/state"][0]
-    for log_time, data in truth:
-        d = json.loads(data)
-        t_us = round(d["t"] * 1e6)
+    assert merged["/px4/truth"][0] == "offboard/VehicleState" == merged["/vehicle/state"][0]
+    assert merged["/px4/truth/pose"][0] == "foxglove.PoseInFrame" == merged["/vehicle/pose"][0]
+    d = decoded(files.merged, "/px4/truth", "/px4/truth/pose", "/vehicle/pose")
+    truth, poses = d["/px4/truth"], d["/px4/truth/pose"]
+    assert truth
+    for log_time, s in truth:
+        t_us = round(s.t * 1e6)
         assert log_time == expected_log_ns(t_us)
-        x = truth_estimator_frame(t_us * 1e-6)
-        assert (d["x"]["x"], d["x"]["y"], d["x"]["z"]) == pytest.approx(x, abs=1e-6)
-        assert d["v"] == {"x": 0.0, "y": 0.0, "z": pytest.approx(-0.2)}
-        assert (d["q"]["w"], d["q"]["z"]) == pytest.approx((TRUTH_Q[0], TRUTH_Q[3]))
-        assert d["euler"]["yaw"] == pytest.approx(YAW)
-    name, _, poses = merged["/px4/truth/pose"]
-    assert name == "foxglove.PoseInFrame" == merged["/vehicle/pose"][0]
+        assert (s.x.x, s.x.y, s.x.z) == pytest.approx(truth_estimator_frame(t_us * 1e-6), abs=1e-6)
+        assert (s.v.x, s.v.y, s.v.z) == (0.0, 0.0, pytest.approx(-0.2))
+        assert (s.q.w, s.q.z) == pytest.approx((TRUTH_Q[0], TRUTH_Q[3]))
+        assert s.euler.yaw == pytest.approx(YAW)
     assert len(poses) == len(truth)
-    for (log_time, data), (_, state) in zip(poses, truth, strict=True):
-        pose, s = json.loads(data), json.loads(state)
-        assert pose["frame_id"] == json.loads(merged["/vehicle/pose"][2][0][1])["frame_id"] == "ned"
-        assert pose["timestamp"]["sec"] * 1_000_000_000 + pose["timestamp"]["nsec"] == log_time
-        assert pose["pose"]["position"] == s["x"]
-        assert pose["pose"]["orientation"] == {"x": s["q"]["x"], "y": s["q"]["y"], "z": s["q"]["z"], "w": s["q"]["w"]}
+    for (log_time, pose), (_, s) in zip(poses, truth, strict=True):
+        assert pose.frame_id == d["/vehicle/pose"][0][1].frame_id == "ned"
+        assert pose.timestamp.seconds * 1_000_000_000 + pose.timestamp.nanos == log_time
+        p, o = pose.pose.position, pose.pose.orientation
+        assert (p.x, p.y, p.z) == (s.x.x, s.x.y, s.x.z)
+        # PX4's float32 quaternion, and the state's derived from the matrix made of it
+        assert (o.x, o.y, o.z, o.w) == pytest.approx((s.q.x, s.q.y, s.q.z, s.q.w), abs=1e-7)
 
 
 def test_replay_adds_the_error_against_truth(files: FlightFiles, tmp_path: Path, capsys) -> None:

@@ -9,8 +9,9 @@ import warnings
 from pathlib import Path
 
 import pytest
-from test_log_recorder import ManualClock
+from fake_autopilot import ManualClock
 
+from offboard.control.setpoint import AttitudeSetpoint
 from offboard.log.reader import TruncatedLogWarning, open_log
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind, EventRecord, ReferenceRecord, StateRecord
@@ -25,14 +26,15 @@ SEGMENT_KEYS = ["name", "mode", "duration_s", "rms_position_error_m", "max_posit
 
 
 def _step(rec: Recorder, clock: ManualClock, k: int, x: tuple, x_d: tuple, segment: tuple | None = None) -> None:
-    """One control step as the runner records it: state, the segment switch if there is one, reference, setpoint."""
+    """One control step as the runner records it: the segment switch if there is one, then the step (state,
+    reference, setpoint)."""
     clock.t += 0.001  # wall clock: the flight runs 4x faster than real time (a lockstep simulation)
-    rec.state(RigidBodyState(10.0 + 0.004 * k, x))
+    state = RigidBodyState(10.0 + 0.004 * k, x)
     if segment is not None:
         name, mode = segment
-        rec.event(EventKind.SEGMENT_START, name, name=name, mode=mode)
-    rec.reference(TrajectoryPoint(x=x_d), "any")
-    rec.setpoint(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.3 + 0.001 * k, (k + 1) * 1e-4)
+        rec.event(EventKind.SEGMENT_START, name, t=state.t, name=name, mode=mode)
+    setpoint = AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.3 + 0.001 * k)
+    rec.step(state, setpoint=setpoint, latency_s=(k + 1) * 1e-4, segment="any", reference=TrajectoryPoint(x=x_d))
 
 
 SEGMENT_STARTS = {0: ("takeoff", "velocity"), 50: ("hover", "position"), 150: ("line", "position")}

@@ -20,6 +20,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.cli import main
+from offboard.control.lee import ControlOutput
 from offboard.control.setpoint import AttitudeSetpoint
 from offboard.geometry import IDENTITY
 from offboard.link.url import parse_url
@@ -249,7 +250,7 @@ def test_rerun_with_another_plan(flown, tmp_path, capsys):
 def test_rerun_without_an_attached_plan_asks_for_one(tmp_path, capsys):
     log = tmp_path / "bare.mcap"
     with Recorder(log, fsync=False) as rec:
-        rec.state(RigidBodyState())
+        rec.step(RigidBodyState())
     code, _, err = _replay(capsys, str(log), "--rerun")
     assert code == 2
     assert err.count("\n") == 1 and "no flight plan attached" in err and "--plan" in err
@@ -269,7 +270,7 @@ def test_recorded_plan_parses_the_attached_toml_or_qgc_file():
 
 def test_recorded_flight_pairs_only_the_steps_that_ran_the_controller():
     s0, s1, s2 = (RigidBodyState(t=t) for t in (0.0, 0.004, 0.008))
-    control = ControlRecord(0, 0.004, 9.81, (0.0, 0.0, 0.0), IDENTITY, *([(0.0, 0.0, 0.0)] * 6), 0.0)
+    control = ControlRecord(0, 0.004, ControlOutput(9.81, (0.0, 0.0, 0.0), IDENTITY, *([(0.0, 0.0, 0.0)] * 6), 0.0))
     idle = SetpointRecord(0, 0.0, 7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 1e-4)
     flying = SetpointRecord(0, 0.004, 7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.49, 1e-4)
     started = EventRecord(0, 0.004, "takeoff", "plan started", {})
@@ -283,7 +284,7 @@ def test_origin_and_output_come_from_the_plan_started_event_when_it_records_them
     plan = parse_toml(PLAN, "sidestep.toml")
     first = RigidBodyState(x=(0.25, -0.5, -0.125))
     rates = SetpointRecord(0, 1.0, 128, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, 1e-4)
-    step = RecordedStep(first, ControlRecord(0, 1.0, 9.81, (0.0,) * 3, IDENTITY, *([(0.0,) * 3] * 6), 0.0), rates)
+    step = RecordedStep(first, ControlOutput(9.81, (0.0,) * 3, IDENTITY, *([(0.0,) * 3] * 6), 0.0), rates)
     # without the fields: the runner's rule (its first sample) and the override the setpoints give away
     inferred = RecordedFlight(first, EventRecord(0, 1.0, "takeoff", "plan started", {}), (step,))
     assert flight_origin(plan, inferred) == first.x

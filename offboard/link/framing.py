@@ -114,6 +114,28 @@ def split_frames(data: bytes) -> tuple[list[bytes], int]:
     return [data[a:b] for a, b, good in spans if good], sum(not good for _, _, good in spans)
 
 
+def frame_ids(data: bytes) -> list[int]:
+    """The message ids of the complete MAVLink 1 or 2 frames a datagram holds, in order, by their headers alone (no
+    checksum: for labelling recorded datagrams); stops at the first byte that does not start a frame or at a
+    truncated frame."""
+    ids = []
+    i, n = 0, len(data)
+    while i < n:
+        stx = data[i]
+        if stx == _V2 and i + _V2_HEADER <= n:
+            msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+            size = _V2_HEADER + data[i + 1] + 2 + (_SIGNATURE_BLOCK if data[i + 2] & _SIGNED else 0)
+        elif stx == _V1 and i + _V1_HEADER <= n:
+            msg_id, size = data[i + 5], _V1_HEADER + data[i + 1] + 2
+        else:
+            break
+        if i + size > n:
+            break
+        ids.append(msg_id)
+        i += size
+    return ids
+
+
 class FrameStream:
     """Frames out of a byte stream (TCP, a serial line), whose reads may cut a frame anywhere.
 
@@ -162,4 +184,4 @@ def deframe(stream: FrameStream | None, data: bytes) -> tuple[list[bytes], list[
     return [data], frames, bad
 
 
-__all__ = ["FrameStream", "deframe", "split_frames", "x25_crc"]
+__all__ = ["FrameStream", "deframe", "frame_ids", "split_frames", "x25_crc"]

@@ -81,11 +81,11 @@ class _Series:
                     ref_t.append(t)
                     ref_x.append(xd)
                     err.append(math.nan if last_x is None else math.dist(last_x, xd))
-                case ControlRecord(t=t):
+                case ControlRecord(t=t, control=c):
                     ctrl_t.append(t)
-                    psi.append(record.Psi)
-                    force.append(record.f)
-                    omega_c.append(record.Omega_c)
+                    psi.append(c.Psi)
+                    force.append(c.f)
+                    omega_c.append(c.Omega_c)
                 case SetpointRecord(t=t, type_mask=mask):
                     sp_t.append(t)
                     thrust.append(record.thrust)

@@ -7,22 +7,29 @@ its CRC is read, and a :class:`TruncatedLogWarning` says how much was recovered.
 log; it raises :class:`LogError` (one line naming the file) for a file that is missing, empty or not MCAP at all.
 
 Messages come in file order, which is the order the control loop recorded them in: a state is always followed by
-the reference, control and setpoint of the same step. Each call to :meth:`FlightLog.messages` or
-:meth:`FlightLog.records` reads the file again, so memory stays flat however long the flight was.
+the reference, control and setpoint of the same step. Typed records are read through the channel declarations of
+:mod:`offboard.log.schema` (and, for logs of the earlier JSON format, :mod:`offboard.log.legacy`), chosen by
+each channel's schema name and encoding; chunks are walked here with one ``struct`` call per message. Each call to
+:meth:`FlightLog.messages` or :meth:`FlightLog.records` reads the file again, so memory stays flat however long the
+flight was.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import struct
 import warnings
+import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+import lz4.frame
 import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import FOOTER_SIZE, SeekingReader
@@ -30,10 +37,11 @@ from mcap.records import Attachment as McapAttachment
 from mcap.records import Channel, Chunk, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from offboard.log.schema import DECODERS, LogError, Record
+from offboard.log.schema import TYPED_TOPICS, Decoder, LogError, Record, decoder
 
 _MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEADER = struct.Struct("<BQ")
+_MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 # What a damaged or cut-off MCAP raises while being parsed (CRC mismatches are ValueErrors).
 _DAMAGED = (McapError, ValueError, struct.error, zstandard.ZstdError, EOFError)
 
@@ -59,7 +67,7 @@ class Attachment:
 
 @dataclass(frozen=True, slots=True)
 class LogMessage:
-    """One message as stored: ``data`` is its JSON text."""
+    """One message as stored: ``data`` is its bytes (JSON text on the JSON channels)."""
 
     topic: str
     log_time_ns: int
@@ -161,6 +169,91 @@ def _records(path: Path, limit: int, strict: bool) -> Iterator[Any]:
             yield from inner
 
 
+_CHUNK_HEADER = struct.Struct("<QQQI")  # message start and end time, uncompressed size, uncompressed CRC
+_U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+
+
+def _chunk_records(body: bytes) -> bytes:
+    """The records a chunk holds, decompressed and checked against the chunk's CRC."""
+    _, _, size, crc = _CHUNK_HEADER.unpack_from(body, 0)
+    pos = _CHUNK_HEADER.size
+    (n,) = _U32.unpack_from(body, pos)
+    compression = body[pos + 4 : pos + 4 + n].decode()
+    pos += 4 + n
+    (n,) = _U64.unpack_from(body, pos)
+    data = body[pos + 8 : pos + 8 + n]
+    if len(data) != n:
+        raise ValueError("chunk records run past the chunk")
+    if compression == "zstd":
+        data = zstandard.decompress(data, size)
+    elif compression == "lz4":
+        data = lz4.frame.decompress(data)
+    elif compression:
+        raise McapError(f"unsupported chunk compression {compression!r}")
+    if crc and zlib.crc32(data) != crc:
+        raise ValueError("chunk CRC mismatch")
+    return data
+
+
+_Item = tuple[int, int, bytes] | Channel | Schema
+"""A message as (channel id, log time, data), or a channel or schema record."""
+
+
+def _walk(data: bytes, items: list[_Item]) -> None:
+    """The messages, channels and schemas among the MCAP records in ``data``, appended to ``items``, with one struct
+    call per message (mcap's readers build an object per message and per index entry, several times the cost)."""
+    header, message = _RECORD_HEADER.unpack_from, _MESSAGE_HEADER.unpack_from
+    pos, n, skip = 0, len(data), _RECORD_HEADER.size
+    while pos + skip <= n:
+        opcode, length = header(data, pos)
+        pos += skip
+        end = pos + length
+        if end > n:
+            raise ValueError("a record runs past the chunk")
+        if opcode == Opcode.MESSAGE:
+            channel_id, _, log_time, _ = message(data, pos)
+            items.append((channel_id, log_time, data[pos + 22 : end]))
+        elif opcode == Opcode.CHANNEL:
+            items.append(Channel.read(ReadDataStream(io.BytesIO(data[pos:end]))))
+        elif opcode == Opcode.SCHEMA:
+            items.append(Schema.read(ReadDataStream(io.BytesIO(data[pos:end]))))
+        pos = end
+
+
+_DATA_RECORDS = frozenset({Opcode.CHUNK, Opcode.MESSAGE, Opcode.CHANNEL, Opcode.SCHEMA})
+
+
+def _items(path: Path, limit: int, strict: bool) -> Iterator[_Item]:
+    """The messages, channels and schemas of the first ``limit`` bytes in file order, chunks opened; index and
+    summary records are skipped unread. A damaged chunk ends the data; for a log that claims to be complete
+    (``strict``) it is an error."""
+    with open(path, "rb") as file:
+        pos = len(_MAGIC)
+        file.seek(pos)
+        while pos + _RECORD_HEADER.size <= limit:
+            opcode, length = _RECORD_HEADER.unpack(file.read(_RECORD_HEADER.size))
+            pos += _RECORD_HEADER.size
+            if opcode == Opcode.DATA_END or opcode == Opcode.FOOTER or pos + length > limit:
+                return
+            if opcode not in _DATA_RECORDS:
+                file.seek(length, os.SEEK_CUR)
+                pos += length
+                continue
+            body = file.read(length)
+            pos += length
+            items: list[_Item] = []
+            try:
+                if opcode == Opcode.CHUNK:
+                    _walk(_chunk_records(body), items)
+                else:
+                    _walk(_RECORD_HEADER.pack(opcode, length) + body, items)
+            except _DAMAGED as exc:
+                if strict:
+                    raise LogError(f"{path}: damaged MCAP data: {exc}") from None
+                return
+            yield from items
+
+
 def _scan(path: Path, limit: int) -> _Index:
     """The index of a recovered log, by reading everything that survived."""
     schemas: dict[int, str] = {}
@@ -219,14 +312,13 @@ class FlightLog:
 
     def _raw(self, topics: frozenset[str] | None) -> Iterator[tuple[str, int, bytes]]:
         channel_topic: dict[int, str] = {}
-        for record in _records(self.path, self._size, strict=self.complete):
-            kind = type(record)
-            if kind is Message:
-                topic = channel_topic.get(record.channel_id)
-                if topic is not None and (topics is None or topic in topics):
-                    yield topic, record.log_time, record.data
-            elif kind is Channel:
-                channel_topic[record.id] = record.topic
+        for item in _items(self.path, self._size, strict=self.complete):
+            if type(item) is tuple:
+                topic = channel_topic.get(item[0])
+                if topic is not None:
+                    yield topic, item[1], item[2]
+            elif type(item) is Channel and (topics is None or item.topic in topics):
+                channel_topic[item.id] = item.topic
 
     def messages(self, *topics: str) -> Iterator[LogMessage]:
         """The messages of ``topics`` (all if none), in file order, as stored."""
@@ -235,14 +327,36 @@ class FlightLog:
 
     def records(self, *topics: str) -> Iterator[Record]:
         """Typed records (see :mod:`offboard.log.schema`) of the flight-data ``topics`` (all of them if none), in file
-        order."""
-        unknown = [t for t in topics if t not in DECODERS]
-        if unknown:
-            raise ValueError(f"no typed records for {', '.join(unknown)}; use messages() for Foxglove's channels")
-        decoders = {t: DECODERS[t] for t in topics} if topics else DECODERS
-        loads = json.loads
-        for topic, t_ns, data in self._raw(frozenset(decoders)):
-            yield decoders[topic](t_ns, loads(data))
+        order. A topic this log or this version has no typed record for is a ValueError."""
+        for topic in topics:
+            info = self.channels.get(topic)
+            if topic not in TYPED_TOPICS and (
+                info is None or decoder(topic, info.schema_name, info.message_encoding) is None
+            ):
+                raise ValueError(f"no typed records for {topic}; use messages() for Foxglove's channels")
+        wanted = frozenset(topics) if topics else None
+        schema_names: dict[int, str] = {}
+        decoders: dict[int, Decoder] = {}
+        for item in _items(self.path, self._size, strict=self.complete):
+            if type(item) is tuple:
+                read = decoders.get(item[0])
+                if read is not None:
+                    yield read(item[1], item[2])
+            elif type(item) is Schema:
+                schema_names[item.id] = item.name
+            elif wanted is None or item.topic in wanted:  # a Channel
+                read = decoder(item.topic, schema_names.get(item.schema_id, ""), item.message_encoding)
+                if read is not None:
+                    decoders[item.id] = read
+
+
+def read_error(path: Path, exc: OSError, what: str) -> LogError:
+    """The one line for a file that cannot be read as ``what`` (e.g. "a flight log")."""
+    if isinstance(exc, FileNotFoundError):
+        return LogError(f"{path}: no such file")
+    if isinstance(exc, IsADirectoryError):
+        return LogError(f"{path}: is a directory, not {what}")
+    return LogError(f"{path}: cannot read: {exc.strerror}")
 
 
 def open_log(path: str | os.PathLike[str]) -> FlightLog:
@@ -258,12 +372,8 @@ def open_log(path: str | os.PathLike[str]) -> FlightLog:
                 raise LogError(f"{path}: not an MCAP file")
             index = _read_summary(file, size)
             limit = size if index is not None else _complete_prefix(file, size)
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise LogError(f"{path}: is a directory, not a flight log") from None
     except OSError as exc:
-        raise LogError(f"{path}: cannot read: {exc.strerror}") from None
+        raise read_error(path, exc, "a flight log") from None
     if index is not None:
         return FlightLog(path, size, True, index)
     index = _scan(path, limit)
@@ -276,4 +386,13 @@ def open_log(path: str | os.PathLike[str]) -> FlightLog:
     return log
 
 
-__all__ = ["Attachment", "ChannelInfo", "FlightLog", "LogError", "LogMessage", "TruncatedLogWarning", "open_log"]
+__all__ = [
+    "Attachment",
+    "ChannelInfo",
+    "FlightLog",
+    "LogError",
+    "LogMessage",
+    "TruncatedLogWarning",
+    "open_log",
+    "read_error",
+]

@@ -1,81 +1,65 @@
-"""Records a flight into one MCAP file without slowing the control loop.
+"""Records a flight into one MCAP file, at a few microseconds per message, from the control loop itself.
 
-The methods the control loop calls (``mavlink_in``, ``state``, ``reference``, ``control``, ``setpoint``, ...) only
-stamp the record with the clock and append a tuple to a deque: a fraction of a microsecond each, no I/O, no
-encoding. The data they hold are the loop's own immutable floats and tuples, so encoding can wait. A writer thread
-drains the deque, encodes JSON, builds MCAP chunks, compresses them (zstd releases the GIL) and writes the file; it
-works in slices of 0.2 ms and yields the GIL between them, so the loop never waits longer than that for the
-interpreter. If the loop keeps the interpreter busy (a lockstep simulation at full speed) and records pile up, the
-writer stops yielding and takes its fair share instead; a loop that still outruns it should call
-:meth:`Recorder.flush` now and then (every simulated second), which waits for the writer and so bounds the queue.
+Each recording method encodes its record at once (the binary channels of :mod:`offboard.log.schema`, a struct
+pack each) and hands it to ``foxglove-sdk``'s MCAP writer, native code that builds and compresses the chunks. So
+the data a call records are the values at the call, nothing waits in a queue, and a KeyboardInterrupt can never tear
+a message (a signal handler runs between two calls, never inside one). Record after the setpoint is out: the
+recorder's cost then never delays a command.
 
-Durability: the writer thread finishes a chunk, writes it and fsyncs every ``flush_interval_s`` (1 s), so a crash
-(kill -9, power loss) loses at most about that much, and the reader recovers everything before it. ``close()`` (or
-leaving the ``with`` block, also through KeyboardInterrupt or SystemExit) writes the MCAP summary and footer. A
-KeyboardInterrupt cannot tear a record: the control loop's side of every call is a single deque append, and all MCAP
-state lives in the writer thread, which signals never interrupt. If the main thread ends without ``close()`` the
-writer thread notices and finishes the file itself (it is not a daemon, so the interpreter waits for it).
+Durability: every ``flush_interval_s`` (1 s, on the recorder's clock) the current chunk is finished and written,
+and the file is fsynced on a thread of its own (a slow card never stalls the loop), so a crash (kill -9, power loss)
+loses at most about that much; the reader recovers everything before it. ``close()`` (or leaving the ``with``
+block, also through KeyboardInterrupt or SystemExit, or the interpreter's exit) writes the summary and footer.
 
 A recorder that cannot write (disk full) stops recording and lets the flight go on: the error is raised by
-``close()``, never by a control-loop call.
+``close()``, never by a control-loop call. A record that cannot be encoded (a programming error upstream) is left
+out, counted, and reported by ``close()`` as a warning.
 
 Call the recording methods from one thread (the event loop's).
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import os
 import platform
+import struct
 import threading
 import time
 import warnings
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from datetime import UTC, datetime
+from importlib.metadata import version as _version
 from pathlib import Path
 from typing import Any, ClassVar, Protocol
 
-import mcap
-from mcap.writer import CompressionType, Writer
+import foxglove
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from offboard import __version__
+from offboard.control.lee import ControlOutput
 from offboard.control.thrust import HoverThrustTracker
-from offboard.geometry import Quat, Vec3, rot_to_quat
-from offboard.log import schema
+from offboard.geometry import Quat, Vec3, yaw_to_quat
+from offboard.log import schema, views
+from offboard.log.codec import MESSAGE_ENCODING, SCHEMA_ENCODING
 from offboard.log.schema import EventKind, LogError
 from offboard.reference import AttitudePoint, TrajectoryPoint
 from offboard.state import RigidBodyState
 
 Clock = Callable[[], float]
 
-_SLICE_S = 2e-4  # how long the writer thread works between GIL yields: the longest the loop waits for it
-_YIELD_S = 1e-4  # a real sleep: sleep(0) re-takes the GIL before a waiting thread can (CPython 3.11 GIL)
-# Past this many queued records the writer is falling behind (a busy loop, e.g. a lockstep flight at full speed):
-# it stops yielding and takes its fair share of the GIL, so the queue and the data at risk stay bounded.
-_BACKLOG = 4096
-_TICK_S = 0.02  # how often the writer thread drains the queue
-_CHUNK_SIZE = 128 << 10  # ~0.1 s of flight: finishing a chunk (its message index) is a short burst too
+_CHUNK_SIZE = 128 << 10  # ~0.3 s of flight
 _VIEW_PERIOD_NS = 20_000_000  # the 3-D view channels at <= 50 Hz: smooth to the eye, a fifth of the messages
 _MEDIA_TYPES = {".toml": "application/toml", ".plan": "application/json", ".json": "application/json"}
-
-
-class ControlOutputLike(Protocol):
-    """What :meth:`Recorder.control` reads (``offboard.control.lee.ControlOutput`` has these fields)."""
-
-    f: float
-    M: Vec3
-    R_c: tuple[Vec3, Vec3, Vec3]
-    Omega_c: Vec3
-    dOmega_c: Vec3
-    e_x: Vec3
-    e_v: Vec3
-    e_R: Vec3
-    e_Omega: Vec3
-    Psi: float
+# What encoding a malformed record raises (a wrong-sized tuple, a non-number): it is left out and counted.
+_MALFORMED = (struct.error, TypeError, ValueError, AttributeError, IndexError, ArithmeticError)
+# The SDK reports each failed write through Python logging as well; the recorder reports the first failure itself.
+logging.getLogger("foxglove").setLevel(logging.CRITICAL)
 
 
 class SetpointLike(Protocol):
@@ -85,16 +69,16 @@ class SetpointLike(Protocol):
     thrust: float
 
 
-_LEVEL: Quat = (1.0, 0.0, 0.0, 0.0)
-_ZERO3: Vec3 = (0.0, 0.0, 0.0)
-
-
 class LinkFrame(Protocol):
     """What :meth:`Recorder.frame` reads (``offboard.link.transport.Frame`` has these fields)."""
 
     time: float
     direction: str
     data: bytes
+
+
+_LEVEL: Quat = (1.0, 0.0, 0.0, 0.0)
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
 def _flatten(prefix: str, value: Any, out: dict[str, str]) -> None:
@@ -111,14 +95,6 @@ def _as_mapping(value: object) -> Mapping[str, Any]:
     if isinstance(value, Mapping):
         return value
     raise TypeError(f"settings must be dataclasses or mappings, not {type(value).__name__}")
-
-
-def _refuse(item: tuple) -> None:
-    raise ValueError("the flight recorder is closed")
-
-
-def _discard(item: tuple) -> None:
-    """Where records go once writing has failed: the flight must not stop because its log cannot be written."""
 
 
 class Recorder:
@@ -158,46 +134,103 @@ class Recorder:
             records[name] = {}
             _flatten("", _as_mapping(value), records[name])
         try:
-            self._file = open(self.path, "wb")  # noqa: SIM115 (owned by the writer thread until close)
+            # Python's open() first, for an error a user can read ("No such file or directory", "Permission denied").
+            with open(self.path, "wb"):
+                pass
+            self._fd = os.open(self.path, os.O_RDONLY)  # for fsync: it syncs the file, whichever descriptor
         except OSError as exc:
             raise LogError(f"{self.path}: cannot create the flight log: {exc.strerror}") from None
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(chunk_size=_CHUNK_SIZE, compression=MCAPCompression.Zstd)
         try:
-            self._writer, self._channel = self._start(records, attachments)
-        except BaseException as exc:
-            with contextlib.suppress(OSError):
-                self._file.close()
-            if isinstance(exc, OSError):
-                raise LogError(f"{self.path}: cannot write the flight log: {exc.strerror}") from None
-            raise
+            self._writer = foxglove.open_mcap(
+                self.path, allow_overwrite=True, context=self._context, writer_options=options
+            )
+            self._open_channels()
+            for name, values in records.items():
+                self._writer.write_metadata(name, values)
+            t_ns = self._now_ns()
+            for name, media_type, data in attachments:
+                self._writer.attach(log_time=t_ns, create_time=t_ns, name=name, media_type=media_type, data=data)
+            static = views.frame_transform(t_ns, views.WORLD_FRAME, views.NED_FRAME, _ZERO3, views.NED_IN_WORLD)
+            self._tf_static(static, t_ns)
+            self._writer.flush()  # a log killed before its first flush still has its metadata and the static frame
+        except RuntimeError as exc:
+            os.close(self._fd)
+            raise LogError(f"{self.path}: cannot write the flight log: {_reason(exc)}") from None
 
-        self._queue: deque[tuple] = deque()
-        self._append: Callable[[tuple], None] = self._queue.append
-        self._t = math.nan  # vehicle time of the latest state: stamps the rest of the control step
         self._paths: dict[str, tuple[Vec3, ...]] = {}
-        self._wake = threading.Event()
-        self._stopping = False
+        self._t = math.nan  # vehicle time of the latest step: the default time of an event
         self._closed = False
         self._failure: BaseException | None = None
         self._dropped = 0
         self._first_drop: Exception | None = None
         self._next_vehicle_view_ns = self._next_reference_view_ns = 0
-        self._thread = threading.Thread(target=self._run, name=f"flight-log {self.path.name}", daemon=False)
-        self._thread.start()
+        self._next_flush_ns = self._now_ns() + round(flush_interval_s * 1e9)
+        self._sync_thread: threading.Thread | None = None
+        atexit.register(self.close)  # a program that ends without close() still gets a finished file
 
-    # --- the control loop's side: stamp and enqueue ------------------------------------------------------------------
+    def _open_channels(self) -> None:
+        self._channels: list[foxglove.Channel] = []
+
+        def binary(channel: schema.Channel) -> Callable[..., None]:
+            data = channel.schema_text.encode()
+            fg_schema = foxglove.Schema(name=channel.schema_name, encoding=SCHEMA_ENCODING, data=data)
+            return opened(channel.topic, fg_schema, MESSAGE_ENCODING)
+
+        def view(topic: str, fg_schema: foxglove.Schema) -> Callable[..., None]:
+            return opened(topic, fg_schema, "protobuf")
+
+        def opened(topic: str, fg_schema: foxglove.Schema, encoding: str) -> Callable[..., None]:
+            channel = foxglove.Channel(topic, schema=fg_schema, message_encoding=encoding, context=self._context)
+            self._channels.append(channel)
+            # The native method: Channel.log's Python wrapper (type checks for dict and str messages) costs a
+            # microsecond a message, a third of the whole.
+            return channel.base.log
+
+        self._in, self._out = binary(schema.DATAGRAM_IN), binary(schema.DATAGRAM_OUT)
+        self._state = binary(schema.VEHICLE_STATE)
+        self._trajectory = binary(schema.TRAJECTORY_REFERENCE)
+        self._attitude = binary(schema.ATTITUDE_REFERENCE)
+        self._control = binary(schema.CONTROL_OUTPUT)
+        self._setpoint = binary(schema.SETPOINT_SENT)
+        self._hover_thrust = binary(schema.HOVER_THRUST_ESTIMATE)
+        views_of = dict(schema.VIEW_CHANNELS)
+        self._vehicle_pose = view(schema.VEHICLE_POSE, views_of[schema.VEHICLE_POSE])
+        self._tf = view(schema.TF, views_of[schema.TF])
+        self._tf_static = view(schema.TF_STATIC, views_of[schema.TF_STATIC])
+        self._reference_pose = view(schema.REFERENCE_POSE, views_of[schema.REFERENCE_POSE])
+        self._plan_path = view(schema.PLAN_PATH, views_of[schema.PLAN_PATH])
+        self._log_panel = view(schema.LOG, views_of[schema.LOG])
+        events = foxglove.Schema(
+            name=schema.EVENT_SCHEMA_NAME, encoding="jsonschema", data=json.dumps(schema.EVENT_SCHEMA).encode()
+        )
+        self._events = opened(schema.EVENTS, events, "json")
+
+    def _now_ns(self) -> int:
+        return round(self._clock() * 1e9) + self._epoch_ns
+
+    # --- the control loop's side ---------------------------------------------------------------------------------
 
     def mavlink_in(self, t_recv: float, data: bytes) -> None:
         """A datagram exactly as received, at ``t_recv`` (s, on ``clock``)."""
-        self._append((self._write_mavlink_in, round(t_recv * 1e9) + self._epoch_ns, bytes(data)))
+        self._datagram(self._in, t_recv, data)
 
     def mavlink_out(self, t_send: float, data: bytes) -> None:
         """A datagram exactly as sent, at ``t_send`` (s, on ``clock``)."""
-        self._append((self._write_mavlink_out, round(t_send * 1e9) + self._epoch_ns, bytes(data)))
+        self._datagram(self._out, t_send, data)
 
     def frame(self, frame: LinkFrame) -> None:
         """A datagram as the link hands it over (``MavlinkLink(..., on_frame=recorder.frame)``)."""
-        handler = self._write_mavlink_in if frame.direction == "rx" else self._write_mavlink_out
-        self._append((handler, round(frame.time * 1e9) + self._epoch_ns, bytes(frame.data)))
+        self._datagram(self._in if frame.direction == "rx" else self._out, frame.time, frame.data)
+
+    def _datagram(self, log: Callable[..., None], t: float, data: bytes) -> None:
+        if self._closed:
+            self._open()
+        try:
+            log(schema.DATAGRAM_IN.encode(data), round(t * 1e9) + self._epoch_ns)
+        except _MALFORMED as exc:
+            self._drop(exc)
 
     def step(
         self,
@@ -207,92 +240,135 @@ class Recorder:
         latency_s: float = math.nan,
         segment: str = "",
         reference: TrajectoryPoint | AttitudePoint | None = None,
-        control: ControlOutputLike | None = None,
+        control: ControlOutput | None = None,
         hover_thrust: HoverThrustTracker | None = None,
     ) -> None:
         """One control step, recorded in one call: the state the controller used and, where the step produced them,
         the reference of ``segment``, the controller's output, the hover-thrust estimator and the SET_ATTITUDE_TARGET
         sent (``latency_s``: telemetry receive -> setpoint send, s). Call it after the setpoint is out."""
-        self.state(state)
-        if reference is not None:
-            self.reference(reference, segment)
-        if control is not None:
-            self.control(control)
-        if hover_thrust is not None:
-            self.hover_thrust(hover_thrust)
-        if setpoint is not None:
-            q = getattr(setpoint, "q", _LEVEL)
-            rates = getattr(setpoint, "rates", _ZERO3)
-            self.setpoint(setpoint.TYPE_MASK, q, rates, setpoint.thrust, latency_s)
+        if self._closed:
+            self._open()
+        t_ns = round(self._clock() * 1e9) + self._epoch_ns
+        t = self._t = state.t
+        try:
+            self._state(schema.VEHICLE_STATE.encode(t, state.x, state.v, state.R, state.Omega), t_ns)
+            if t_ns >= self._next_vehicle_view_ns:
+                self._next_vehicle_view_ns = t_ns + _VIEW_PERIOD_NS
+                q = schema.quat_of(state.R)
+                tf = views.frame_transform(t_ns, views.NED_FRAME, views.BODY_FRAME, state.x, q)
+                self._tf(tf, t_ns)
+                self._vehicle_pose(views.pose_in_frame(t_ns, state.x, q), t_ns)
+            if reference is not None:
+                self._reference(t_ns, t, segment, reference)
+            if control is not None:
+                c = control
+                data = schema.CONTROL_OUTPUT.encode(
+                    t, c.f, c.M, c.R_c, c.Omega_c, c.dOmega_c, c.e_x, c.e_v, c.e_R, c.e_Omega, c.Psi
+                )
+                self._control(data, t_ns)
+            if hover_thrust is not None:
+                self._hover_thrust(_hover_thrust(t, hover_thrust), t_ns)
+            if setpoint is not None:
+                q = getattr(setpoint, "q", _LEVEL)
+                rates = getattr(setpoint, "rates", _ZERO3)
+                data = schema.SETPOINT_SENT.encode(t, setpoint.TYPE_MASK, q, rates, setpoint.thrust, latency_s)
+                self._setpoint(data, t_ns)
+        except _MALFORMED as exc:
+            self._drop(exc)
+        if t_ns >= self._next_flush_ns:
+            self._checkpoint()
 
-    def state(self, state: RigidBodyState) -> None:
-        """The state the controller uses; its vehicle time also stamps the step's reference, control and setpoint."""
-        self._t = state.t
-        self._append((self._write_state, round(self._clock() * 1e9) + self._epoch_ns, state))
-
-    def reference(self, point: TrajectoryPoint | AttitudePoint, segment: str) -> None:
-        self._append((self._write_reference, round(self._clock() * 1e9) + self._epoch_ns, (self._t, segment, point)))
-
-    def control(self, out: ControlOutputLike) -> None:
-        """The controller's output; its fields are read now, so a reused object is recorded as it was."""
-        fields = (self._t, out.f, out.M, out.R_c, out.Omega_c, out.dOmega_c, out.e_x, out.e_v, out.e_R, out.e_Omega,
-                  out.Psi)  # fmt: skip
-        self._append((self._write_control, round(self._clock() * 1e9) + self._epoch_ns, fields))
-
-    def setpoint(self, type_mask: int, q: Quat, rates: Vec3, thrust: float, latency_s: float) -> None:
-        """The SET_ATTITUDE_TARGET sent: ``latency_s`` is the telemetry receive -> setpoint send time, s."""
-        fields = (self._t, type_mask, q, rates, thrust, latency_s)
-        self._append((self._write_setpoint, round(self._clock() * 1e9) + self._epoch_ns, fields))
-
-    def hover_thrust(self, tracker: HoverThrustTracker) -> None:
-        """The hover-thrust estimator after this control step (``ControlPipeline``'s ``Step.hover_thrust``)."""
-        self._append((self._write_hover_thrust, round(self._clock() * 1e9) + self._epoch_ns, (self._t, tracker)))
+    def _reference(self, t_ns: int, t: float, segment: str, p: TrajectoryPoint | AttitudePoint) -> None:
+        if isinstance(p, TrajectoryPoint):
+            data = schema.TRAJECTORY_REFERENCE.encode(t, segment, p.x, p.v, p.a, p.j, p.s, p.b1, p.b1_dot, p.b1_ddot)
+            self._trajectory(data, t_ns)
+            if t_ns >= self._next_reference_view_ns:
+                self._next_reference_view_ns = t_ns + _VIEW_PERIOD_NS
+                heading = yaw_to_quat(math.atan2(p.b1[1], p.b1[0]))
+                self._reference_pose(views.pose_in_frame(t_ns, p.x, heading), t_ns)
+        else:
+            self._attitude(schema.ATTITUDE_REFERENCE.encode(t, segment, p.R, p.Omega, p.dOmega), t_ns)
 
     def event(self, kind: str, text: str = "", *, t: float | None = None, **fields: object) -> None:
         """A flight event (see :class:`~offboard.log.schema.EventKind` for the kinds the summary reads and their
-        fields), at vehicle time ``t`` (default: the latest state's). Encoded at once: events are rare, and a
-        missing field or a value JSON cannot hold raises here rather than vanishing in the writer thread."""
+        fields), at vehicle time ``t`` (default: the latest step's). A missing field or a value JSON cannot hold raises
+        here, at the call."""
         missing = [f for f in schema.REQUIRED_EVENT_FIELDS.get(kind, ()) if f not in fields]
         if missing:
             raise ValueError(f"event {kind!r} needs field(s) {', '.join(missing)}")
-        t_vehicle = self._t if t is None else t
-        body = schema.encode_event(t_vehicle, kind, text, fields)
+        body = schema.encode_event(self._t if t is None else t, kind, text, fields)
+        self._open()
         details = " ".join(f"{k}={v}" for k, v in fields.items())
         message = " ".join(part for part in (str(kind) + ":", text, details) if part)
-        t_ns = round(self._clock() * 1e9) + self._epoch_ns
-        self._append((self._write_event, t_ns, (body, schema.event_level(kind, fields), message)))
+        t_ns = self._now_ns()
+        self._events(body, t_ns)
+        self._log_panel(views.log_line(t_ns, schema.event_level(kind, fields), message), t_ns)
 
     def plan_path(self, segment: str, points: Sequence[Vec3]) -> None:
         """The planned path of a segment (NED points) for Foxglove's 3-D panel. Every update carries all paths given
         so far, so the panel shows the whole plan after a seek too."""
+        self._open()
         self._paths[segment] = tuple(points)
-        t_ns = round(self._clock() * 1e9) + self._epoch_ns
-        self._append((self._write_raw, t_ns, (schema.PLAN_PATH, schema.encode_paths(t_ns, self._paths))))
+        t_ns = self._now_ns()
+        self._plan_path(views.scene_of_paths(t_ns, self._paths), t_ns)
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         """Attach a file to the log (a plan, a parameter dump, ...)."""
-        self._append((self._write_attachment, round(self._clock() * 1e9) + self._epoch_ns, (name, media_type, data)))
+        self._open()
+        t_ns = self._now_ns()
+        try:
+            self._writer.attach(log_time=t_ns, create_time=t_ns, name=name, media_type=media_type, data=bytes(data))
+        except RuntimeError as exc:
+            self._fail(exc)
 
-    # --- control --------------------------------------------------------------------------------------------------
+    # --- control ---------------------------------------------------------------------------------------------------
 
     def flush(self) -> None:
-        """Write and fsync everything recorded so far, and return when it is on disk. The writer thread already does
-        this every ``flush_interval_s``: call it only where a checkpoint matters, never from the control step."""
-        done = threading.Event()
-        self._append((self._write_flush, 0, done))
-        self._wake.set()
-        while not done.wait(0.05) and self._thread.is_alive():
-            pass
+        """Write and fsync everything recorded so far, and return when it is on disk. The recorder already does
+        this every ``flush_interval_s``: call it where a checkpoint matters."""
+        self._open()
+        self._write_chunk()
+        self._join_sync()
+        if self._fsync and self._failure is None:
+            os.fsync(self._fd)
         self._raise_failure()
+
+    def _checkpoint(self) -> None:
+        """The periodic flush: the chunk written now, the fsync on a thread so the loop goes on."""
+        self._next_flush_ns = self._now_ns() + round(self._flush_interval_s * 1e9)
+        self._write_chunk()
+        if self._fsync and self._failure is None and (self._sync_thread is None or not self._sync_thread.is_alive()):
+            self._sync_thread = threading.Thread(target=os.fsync, args=(self._fd,), name="flight-log fsync")
+            self._sync_thread.start()
+
+    def _write_chunk(self) -> None:
+        if self._failure is None:
+            try:
+                self._writer.flush()
+            except RuntimeError as exc:
+                self._fail(exc)
+
+    def _join_sync(self) -> None:
+        if self._sync_thread is not None:
+            self._sync_thread.join()
+            self._sync_thread = None
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer). Idempotent; raises :class:`LogError` if writing failed."""
         if not self._closed:
             self._closed = True
-            self._append = _refuse
-            self._stopping = True
-            self._wake.set()
-        self._thread.join()
+            atexit.unregister(self.close)
+            try:
+                self._writer.close()
+            except RuntimeError as exc:
+                self._fail(exc)
+            for channel in self._channels:
+                channel.close()  # the SDK keeps every open channel in a registry of its own
+            self._join_sync()
+            with contextlib.suppress(OSError):
+                if self._fsync and self._failure is None:
+                    os.fsync(self._fd)
+            os.close(self._fd)
         self._raise_failure()
         if self._dropped:
             warnings.warn(
@@ -309,27 +385,26 @@ class Recorder:
     def __exit__(self, *exc_info: object) -> None:
         self.close()
 
-    # --- opening ------------------------------------------------------------------------------------------------
+    def _open(self) -> None:
+        if self._closed:
+            raise ValueError("the flight recorder is closed")
 
-    def _start(self, metadata: Mapping[str, dict[str, str]], attachments: list[tuple[str, str, bytes]]):
-        """The file up to the first data: header, schemas and channels, metadata, attachments, the static frame."""
-        writer = Writer(self._file, chunk_size=_CHUNK_SIZE, compression=CompressionType.ZSTD)
-        writer.start(library=f"offboard {__version__}, mcap-python {mcap.__version__}")
-        channel: dict[str, int] = {}
-        for spec in schema.CHANNELS:
-            schema_json = json.dumps(spec.schema).encode()
-            schema_id = writer.register_schema(spec.schema_name, schema.SCHEMA_ENCODING, schema_json)
-            channel[spec.topic] = writer.register_channel(spec.topic, schema.MESSAGE_ENCODING, schema_id)
-        for name, values in metadata.items():
-            writer.add_metadata(name, values)
-        t_ns = round(self._clock() * 1e9) + self._epoch_ns
-        for name, media_type, data in attachments:
-            writer.add_attachment(t_ns, t_ns, name, media_type, data)
-        static = schema.encode_frame_transform(t_ns, schema.WORLD_FRAME, schema.NED_FRAME, (0.0, 0.0, 0.0),
-                                               schema.NED_IN_WORLD)  # fmt: skip
-        writer.add_message(channel[schema.TF_STATIC], t_ns, static, t_ns)
-        writer.flush()  # a log killed before its first flush still has its metadata and the static frame
-        return writer, channel
+    def _drop(self, exc: Exception) -> None:
+        self._dropped += 1
+        if self._first_drop is None:
+            self._first_drop = exc
+
+    def _fail(self, exc: BaseException) -> None:
+        """Writing failed (a full disk): the flight goes on unrecorded, and close() says why."""
+        if self._failure is None:
+            self._failure = exc
+        for name in ("_in", "_out", "_state", "_trajectory", "_attitude", "_control", "_setpoint", "_hover_thrust",
+                     "_vehicle_pose", "_tf", "_reference_pose", "_plan_path", "_log_panel", "_events"):  # fmt: skip
+            setattr(self, name, _discard)
+
+    def _raise_failure(self) -> None:
+        if self._failure is not None:
+            raise LogError(f"{self.path}: writing the flight log failed: {_reason(self._failure)}")
 
     @staticmethod
     def _attachments(plan_file: str | os.PathLike[str] | None, settings: Mapping[str, object]):
@@ -356,130 +431,28 @@ class Recorder:
             "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "python": platform.python_version(),
             "platform": platform.platform(),
-            "mcap": mcap.__version__,
+            "foxglove_sdk": _version("foxglove-sdk"),
             "pymavlink": str(pymavlink_version),
             "frames": "world ENU (root) -> ned (static) -> body FRD",
             **{str(k): str(v) for k, v in extra.items()},
         }
 
-    # --- the writer thread ----------------------------------------------------------------------------------------
 
-    def _run(self) -> None:
-        next_flush = time.monotonic() + self._flush_interval_s
-        main = threading.main_thread()
-        try:
-            while not self._stopping:
-                self._wake.wait(_TICK_S)
-                self._wake.clear()
-                self._drain()
-                if time.monotonic() >= next_flush:
-                    self._flush_file()
-                    next_flush = time.monotonic() + self._flush_interval_s
-                if not main.is_alive():  # the program ended without close(): finish the file anyway
-                    self._append = _refuse
-                    break
-            while self._queue:
-                self._drain()
-            self._writer.finish()
-            self._sync()
-            self._file.close()
-        except BaseException as exc:
-            self._failure = exc
-            self._append = _discard
-            self._queue.clear()
-            with contextlib.suppress(OSError):
-                self._file.close()
-
-    def _drain(self) -> None:
-        """Write what was queued when called (not what arrives meanwhile, so a backlog cannot hold off the periodic
-        flush)."""
-        queue = self._queue
-        clock = time.perf_counter
-        yield_at = clock() + _SLICE_S
-        for _ in range(len(queue)):
-            handler, t_ns, payload = queue.popleft()
-            try:
-                handler(t_ns, payload)
-            except (TypeError, ValueError, AttributeError, IndexError, ArithmeticError) as exc:
-                # A malformed record (a programming error upstream) is left out, counted, and reported at close.
-                self._dropped += 1
-                if self._first_drop is None:
-                    self._first_drop = exc
-            if clock() >= yield_at and 0 < len(queue) < _BACKLOG:
-                time.sleep(_YIELD_S)  # let the control loop have the GIL if it is waiting for it
-                yield_at = clock() + _SLICE_S
-
-    def _sync(self) -> None:
-        self._file.flush()
-        if self._fsync:
-            os.fsync(self._file.fileno())
-
-    def _flush_file(self) -> None:
-        self._writer.flush()
-        self._sync()
-
-    def _raise_failure(self) -> None:
-        if self._failure is not None:
-            raise LogError(f"{self.path}: writing the flight log failed: {self._failure}") from self._failure
-
-    def _add(self, topic: str, t_ns: int, data: bytes) -> None:
-        self._writer.add_message(self._channel[topic], t_ns, data, t_ns)
-
-    def _write_mavlink_in(self, t_ns: int, data: bytes) -> None:
-        self._add(schema.MAVLINK_IN, t_ns, schema.encode_datagram(data))
-
-    def _write_mavlink_out(self, t_ns: int, data: bytes) -> None:
-        self._add(schema.MAVLINK_OUT, t_ns, schema.encode_datagram(data))
-
-    def _write_state(self, t_ns: int, s: RigidBodyState) -> None:
-        q = rot_to_quat(s.R)
-        self._add(schema.STATE, t_ns, schema.encode_state(s, q))
-        if t_ns >= self._next_vehicle_view_ns:
-            self._next_vehicle_view_ns = t_ns + _VIEW_PERIOD_NS
-            tf = schema.encode_frame_transform(t_ns, schema.NED_FRAME, schema.BODY_FRAME, s.x, q)
-            self._add(schema.TF, t_ns, tf)
-            self._add(schema.VEHICLE_POSE, t_ns, schema.encode_pose_in_frame(t_ns, s.x, q))
-
-    def _write_reference(self, t_ns: int, payload: tuple) -> None:
-        t, segment, point = payload
-        if isinstance(point, TrajectoryPoint):
-            self._add(schema.REFERENCE_TRAJECTORY, t_ns, schema.encode_trajectory_reference(t, segment, point))
-            if t_ns >= self._next_reference_view_ns:
-                self._next_reference_view_ns = t_ns + _VIEW_PERIOD_NS
-                pose = schema.encode_pose_in_frame(t_ns, point.x, schema.heading_quat(point.b1))
-                self._add(schema.REFERENCE_POSE, t_ns, pose)
-        else:
-            self._add(schema.REFERENCE_ATTITUDE, t_ns, schema.encode_attitude_reference(t, segment, point))
-
-    def _write_control(self, t_ns: int, fields: tuple) -> None:
-        self._add(schema.CONTROL, t_ns, schema.encode_control(*fields))
-
-    def _write_setpoint(self, t_ns: int, fields: tuple) -> None:
-        self._add(schema.SETPOINT, t_ns, schema.encode_setpoint(*fields))
-
-    def _write_hover_thrust(self, t_ns: int, payload: tuple[float, HoverThrustTracker]) -> None:
-        t, tr = payload
-        e = tr.estimate
-        data = schema.encode_hover_thrust(t, e.hover_thrust, e.hover_thrust_var, e.valid, tr.in_air, tr.accel_z,
-                                          tr.thrust_z, e.innov, e.innov_var, e.test_ratio, e.accel_var)  # fmt: skip
-        self._add(schema.HOVER_THRUST, t_ns, data)
-
-    def _write_event(self, t_ns: int, payload: tuple) -> None:
-        body, level, message = payload
-        self._add(schema.EVENTS, t_ns, body)
-        self._add(schema.LOG, t_ns, schema.encode_log(t_ns, level, message))
-
-    def _write_raw(self, t_ns: int, payload: tuple) -> None:
-        topic, data = payload
-        self._add(topic, t_ns, data)
-
-    def _write_attachment(self, t_ns: int, payload: tuple) -> None:
-        name, media_type, data = payload
-        self._writer.add_attachment(t_ns, t_ns, name, media_type, bytes(data))
-
-    def _write_flush(self, t_ns: int, done: threading.Event) -> None:
-        self._flush_file()
-        done.set()
+def _discard(data: bytes, log_time: int) -> None:
+    """Where messages go once writing has failed: the flight must not stop because its log cannot be written."""
 
 
-__all__ = ["ControlOutputLike", "EventKind", "LinkFrame", "Recorder", "SetpointLike"]
+def _reason(exc: BaseException) -> str:
+    """The SDK's error without its prefixes ("FoxgloveError: MCAP error: ...")."""
+    return str(exc).rsplit(": ", 1)[-1] if isinstance(exc, RuntimeError) else str(exc)
+
+
+def _hover_thrust(t: float, tracker: HoverThrustTracker) -> bytes:
+    e = tracker.estimate
+    return schema.HOVER_THRUST_ESTIMATE.encode(
+        t, e.hover_thrust, e.hover_thrust_var, e.valid, tracker.in_air, tracker.accel_z, tracker.thrust_z, e.innov,
+        e.innov_var, e.test_ratio, e.accel_var,
+    )  # fmt: skip
+
+
+__all__ = ["EventKind", "LinkFrame", "Recorder", "SetpointLike"]

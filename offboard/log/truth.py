@@ -16,17 +16,17 @@ are left out.
 
 from __future__ import annotations
 
-import base64
 from collections.abc import Iterable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.link.framing import frame_ids
 from offboard.log.reader import FlightLog
-from offboard.log.schema import MAVLINK_IN, STATE
+from offboard.log.schema import MAVLINK_IN, STATE, MavlinkRecord, StateRecord
 from offboard.log.ulog import TruthTrack, project
 
-_NAMES = (b"HIL_STATE_QUATERNION", b"GPS_GLOBAL_ORIGIN")
+_TRUTH_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN})
 
 
 def _parse(data: bytes, parser: mavlink.MAVLink) -> list[mavlink.MAVLink_message]:
@@ -71,9 +71,9 @@ def mavlink_truth(log: FlightLog) -> TruthTrack | None:
         return None
     datagrams: list[tuple[int, bytes]] = []
     states: list[tuple[int, float]] = []
-    for message in log.messages(MAVLINK_IN, STATE):
-        if message.topic == STATE:
-            states.append((message.log_time_ns, float(message.json()["t"])))
-        elif any(name in message.data for name in _NAMES):  # the frame names are in the record's JSON
-            datagrams.append((message.log_time_ns, base64.b64decode(message.json()["data"])))
+    for record in log.records(MAVLINK_IN, STATE):
+        if isinstance(record, StateRecord):
+            states.append((record.log_time_ns, record.state.t))
+        elif isinstance(record, MavlinkRecord) and not _TRUTH_IDS.isdisjoint(frame_ids(record.data)):
+            datagrams.append((record.log_time_ns, record.data))
     return truth_track(datagrams, states) if datagrams else None

@@ -57,8 +57,10 @@ from mcap.writer import CompressionType, Writer
 
 from offboard import __version__
 from offboard.geometry import Quat, Vec3, quat_to_rot
-from offboard.log import schema
-from offboard.log.reader import FlightLog, _records
+from offboard.link.framing import frame_ids
+from offboard.log import schema, views
+from offboard.log.codec import MESSAGE_ENCODING, SCHEMA_ENCODING
+from offboard.log.reader import FlightLog, _records, read_error
 from offboard.log.schema import LogError, StateRecord
 from offboard.state import RigidBodyState
 
@@ -91,6 +93,7 @@ PX4_PREFIX = "/px4/"
 TRUTH = "/px4/truth"
 TRUTH_POSE = "/px4/truth/pose"
 SCHEMA_PREFIX = "px4."
+JsonSchema = dict[str, Any]
 
 _MAGIC = b"ULog\x01\x12\x35"
 _HEADER_SIZE = 16
@@ -222,7 +225,7 @@ def _freeze(node: Any) -> _Node:
     return node
 
 
-def _node_schema(node: _Node) -> schema.JsonSchema:
+def _node_schema(node: _Node) -> JsonSchema:
     match node:
         case _Leaf(ulog_type=t):
             kind = "number" if t in _FLOAT_TYPES else "boolean" if t == "bool" else "integer"
@@ -241,7 +244,7 @@ def _node_schema(node: _Node) -> schema.JsonSchema:
     raise TypeError(node)
 
 
-def topic_schema(name: str, fields: Sequence[tuple[str, str]]) -> schema.JsonSchema:
+def topic_schema(name: str, fields: Sequence[tuple[str, str]]) -> JsonSchema:
     """The JSON Schema (title ``px4.<name>``) of a topic's messages, from its ULog field list: integers, numbers,
     booleans, ``char[n]`` as a string, arrays and nested types as JSON arrays and objects."""
     body = _node_schema(_tree(fields))
@@ -471,8 +474,8 @@ def attitude_time(datagram: bytes) -> float | None:
     """Vehicle time (s, ``time_boot_ms``) of the ATTITUDE_QUATERNION a datagram starts with, or None if it starts
     with another message (PX4 sends one message per datagram). ``time_boot_ms`` is the payload's first field; MAVLink 2
     trims trailing zero bytes, put back here."""
-    headers = schema.frame_headers(datagram)
-    if not headers or headers[0][0] != _ATTITUDE_QUATERNION:
+    ids = frame_ids(datagram)
+    if not ids or ids[0] != _ATTITUDE_QUATERNION:
         return None
     start = 10 if datagram[0] == 0xFD else 6  # MAVLink 2 / 1 header sizes
     field = datagram[start : start + min(4, datagram[1])]
@@ -503,12 +506,8 @@ def read_ulog(path: str | os.PathLike[str], topics: Sequence[str] = PX4_TOPICS) 
     path = Path(path)
     try:
         data = path.read_bytes()
-    except FileNotFoundError:
-        raise LogError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise LogError(f"{path}: is a directory, not a ULog") from None
     except OSError as exc:
-        raise LogError(f"{path}: cannot read: {exc.strerror}") from None
+        raise read_error(path, exc, "a ULog") from None
     problem = ulog_problem(data)
     if problem is not None:
         raise LogError(f"{path}: {problem}")
@@ -554,11 +553,10 @@ def read_truth(log: FlightLog) -> TruthTrack | None:
     if info is None or info.message_count == 0:
         return None
     t, x = [], []
-    for message in log.messages(TRUTH):
-        d = message.json()
-        p = d["x"]
-        t.append(d["t"])
-        x.append((p["x"], p["y"], p["z"]))
+    for record in log.records(TRUTH):
+        if isinstance(record, StateRecord):
+            t.append(record.state.t)
+            x.append(record.state.x)
     if not t:
         return None
     order = np.argsort(np.asarray(t, float), kind="stable")
@@ -591,7 +589,9 @@ class _Px4Channel:
 
     topic: str
     schema_name: str
-    schema: schema.JsonSchema
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
     log_ns: np.ndarray
     keep: np.ndarray
     encode: Callable[[int], bytes]
@@ -606,7 +606,18 @@ def _px4_channels(ulog: ULogData, clock: ClockMap, span: tuple[int, int]) -> tup
         log_ns = clock.log_time_ns(t.timestamps_us)
         channel = topic_channel(t.name, t.multi_id)
         schema_ = topic_schema(t.name, t.fields)
-        channels.append(_Px4Channel(channel, SCHEMA_PREFIX + t.name, schema_, log_ns, inside(log_ns), topic_encoder(t)))
+        channels.append(
+            _Px4Channel(
+                channel,
+                SCHEMA_PREFIX + t.name,
+                "jsonschema",
+                json.dumps(schema_).encode(),
+                "json",
+                log_ns,
+                inside(log_ns),
+                topic_encoder(t),
+            )
+        )
     position = ulog.topic("vehicle_local_position_groundtruth")
     if position is None or not len(position):
         return channels, None
@@ -619,24 +630,30 @@ def _px4_channels(ulog: ULogData, clock: ClockMap, span: tuple[int, int]) -> tup
     log_ns = clock.log_time_ns(truth.t_us)
     keep = inside(log_ns)
     states, quats, stamps = truth.states, truth.quaternions, log_ns.tolist()
+    state = schema.VEHICLE_STATE
     channels.append(
         _Px4Channel(
             TRUTH,
-            schema.VEHICLE_STATE["title"],
-            schema.VEHICLE_STATE,
+            state.schema_name,
+            SCHEMA_ENCODING,
+            state.schema_text.encode(),
+            MESSAGE_ENCODING,
             log_ns,
             keep,
-            lambda i: schema.encode_state(states[i], quats[i]),
+            lambda i: state.encode(states[i].t, states[i].x, states[i].v, states[i].R, states[i].Omega),
         )
     )
+    pose = views.POSE_IN_FRAME
     channels.append(
         _Px4Channel(
             TRUTH_POSE,
-            schema.POSE_IN_FRAME["title"],
-            schema.POSE_IN_FRAME,
+            pose.name,
+            pose.encoding,
+            pose.data,
+            "protobuf",
             log_ns,
             keep,
-            lambda i: schema.encode_pose_in_frame(stamps[i], states[i].x, quats[i]),
+            lambda i: views.pose_in_frame(stamps[i], states[i].x, quats[i]),
         )
     )
     return channels, truth
@@ -740,8 +757,8 @@ def _write(file: io.BufferedWriter, flight: FlightLog, channels: Sequence[_Px4Ch
     writer.start(profile=profile, library=f"offboard {__version__} log merge, mcap-python {mcap.__version__}")
     ids = []
     for c in channels:
-        schema_id = writer.register_schema(c.schema_name, schema.SCHEMA_ENCODING, json.dumps(c.schema).encode())
-        ids.append(writer.register_channel(c.topic, schema.MESSAGE_ENCODING, schema_id))
+        schema_id = writer.register_schema(c.schema_name, c.schema_encoding, c.schema_data)
+        ids.append(writer.register_channel(c.topic, c.message_encoding, schema_id))
     writer.add_metadata("px4", info)
     px4 = heapq.merge(*(_stream(k, c) for k, c in enumerate(channels)))
     sequence = [0] * len(channels)
