@@ -12,6 +12,7 @@ WORKDIR /opt/offboard
 COPY pyproject.toml README.md ./
 COPY offboard ./offboard
 COPY sitl_stub ./sitl_stub
+COPY offboard_bench ./offboard_bench
 COPY flightplans ./flightplans
 RUN pip install . && rm -rf build *.egg-info
 

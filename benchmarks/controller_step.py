@@ -2,8 +2,8 @@
 
 Prints microseconds per call (median over repeats, after a warm-up) for the position mode (with the full analytic
 Omega_c chain), the velocity mode and the attitude mode, on the tilted, rotating vehicle away from its reference of
-``offboard bench`` (``offboard.bench.STATE``), so that no branch is trivial. ``offboard bench`` reports the position
-mode together with the setpoint mapping.
+``offboard bench`` (``offboard_bench.measure.STATE``), so that no branch is trivial. ``offboard bench`` reports the
+position mode together with the setpoint mapping.
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ import json
 import statistics
 from collections.abc import Callable
 
-from offboard.bench import STATE, TRAJECTORY, per_call_s
 from offboard.control.lee import LEE2010_GAINS, LEE2010_VEHICLE, attitude_control, position_control, velocity_control
 from offboard.geometry import so3_exp
 from offboard.reference import AttitudePoint
+from offboard_bench.measure import STATE, TRAJECTORY, per_call_s
 
 ATTITUDE = AttitudePoint(so3_exp((0.0, 1.2, 0.0)), (0.0, 6.283, 0.0), (0.0, 0.5, 0.0))
 

@@ -18,9 +18,9 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.bench import per_call_s
 from offboard.link.signing import MessageSigning
 from offboard.link.transport import MavlinkLink
+from offboard_bench.measure import per_call_s
 
 KEY = bytes(range(1, 33))
 _RNG = random.Random(1)

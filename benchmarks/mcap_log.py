@@ -2,8 +2,8 @@
 
     python benchmarks/mcap_log.py [--steps N] [--rounds N] [--rate HZ]
 
-Prints, for one control step's worth of records (two telemetry datagrams in, state, trajectory reference, control
-output, setpoint, one datagram out):
+Prints, for one control step's worth of records (two telemetry datagrams in, one datagram out, and one
+``Recorder.step``: state, trajectory reference, control output, hover-thrust estimator, setpoint):
 - the control loop's own cost per step (the recorder calls: stamp and enqueue), median / p99 / max;
 - the writer thread's CPU per step (JSON, MCAP chunks, zstd, write, fsync), which runs off the loop;
 - how late a periodic loop at HZ wakes up with and without a recorder busy behind it (the GIL contention);
@@ -22,11 +22,11 @@ from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
-from offboard.bench import LoggedStep, logged_steps, record_step
 from offboard.log.reader import open_log
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind
 from offboard.log.summary import summarize
+from offboard_bench.measure import LoggedStep, logged_steps, record_step
 
 
 def _percentiles_us(samples_ns: list[int]) -> str:
@@ -37,18 +37,17 @@ def _percentiles_us(samples_ns: list[int]) -> str:
 
 
 def _plain_appends(queue: deque, step: LoggedStep) -> None:
-    """The same nine calls' worth of work with no recorder behind it: a baseline for cold caches after a sleep."""
+    """The same eight records' enqueueing with no recorder behind it: a baseline for cold caches after a sleep."""
     now = time.monotonic()
     for item in (
         step.datagrams_in[0],
         step.datagrams_in[1],
+        step.datagram_out,
         step.state,
         step.reference,
         step.control,
-        0.52,
-        step.datagram_out,
-        0,
-        0,
+        step.hover_thrust,
+        step.setpoint,
     ):
         queue.append((_plain_appends, round(now * 1e9), item))
 
@@ -94,10 +93,10 @@ def bench_control_loop(path: Path, steps: list[LoggedStep], rate_hz: float, roun
         late_with += late
         cost += c
     n = rounds * len(steps)
-    print(f"{n} control steps at {rate_hz:.0f} Hz, one step = 9 records (2 datagrams in, state, reference,")
-    print("control, setpoint, 1 datagram out):")
+    print(f"{n} control steps at {rate_hz:.0f} Hz, one step = 8 records (2 datagrams in, 1 datagram out, state,")
+    print("reference, control, hover thrust, setpoint):")
     print(f"  recorder calls in the loop, per step:  {_percentiles_us(cost)}")
-    print(f"  (9 plain deque appends, same pacing):  {_percentiles_us(baseline)}")
+    print(f"  (8 plain deque appends, same pacing):  {_percentiles_us(baseline)}")
     print(
         f"  writer thread CPU per step, off the loop (encode, MCAP, zstd, write, fsync): {writer_cpu / n * 1e6:.0f} µs"
     )

@@ -14,10 +14,10 @@ import math
 import statistics
 import timeit
 
-from offboard.bench import cycling_sampler, minimum_snap_trajectory, per_call_s
 from offboard.geometry import IDENTITY
 from offboard.reference import TrajectoryPoint
 from offboard.trajectory import Flip, YawRate, blend_from, cdc_helix, face_velocity, line
+from offboard_bench.measure import cycling_sampler, minimum_snap_trajectory, per_call_s
 
 
 def generators() -> dict[str, object]:

@@ -14,7 +14,7 @@ import math
 import time
 from collections.abc import Callable
 
-from offboard.bench import attitude_command, plant_steps_per_s
+from offboard_bench.measure import attitude_command, plant_steps_per_s
 from sitl_stub import quat
 from sitl_stub.plant import Command, Plant, PositionCommand, RateCommand
 from sitl_stub.rigid_body import BodyState, MassProperties, step

@@ -1,5 +1,6 @@
-"""``offboard bench --quick``: every figure of issue #8 is measured and written as a finite number (the numbers are
-not judged: speed is the benchmark's business, not the tests'); and the pure parts the figures rest on."""
+"""``offboard bench --quick``: every figure of issues #8 and #14 is measured and written as a finite number with its
+target (the numbers are not judged: speed is the benchmark's business, not the tests'); the pure parts the figures
+rest on; and the plan the full run flies, found as package data."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from offboard.bench import FULL, Figure, cpu_model, cpu_pressure_some_avg60, flying_part, format_table, result_document
 from offboard.log.schema import EventKind, EventRecord, SetpointRecord
+from offboard_bench import FULL
+from offboard_bench.flights import helix_plan
+from offboard_bench.report import Figure, cpu_model, cpu_pressure_some_avg60, flying_part, format_table, result_document
 
 FIGURES = (
     "controller_step_us",
@@ -21,9 +24,17 @@ FIGURES = (
     "stub_physics_steps_per_s",
     "fast_flight_realtime_factor",
     "mcap_write_msgs_per_s",
+    "recorder_us_per_step",
+    "mcap_write_msgs_per_controller_step",
     "replay_msgs_per_s",
     "peak_rss_mb",
 )
+RECORDER_TARGETS = {  # the issue's bounds: reported, never enforced
+    "mcap_write_msgs_per_s": (150_000.0, False),
+    "recorder_us_per_step": (40.0, True),
+    "mcap_write_msgs_per_controller_step": (1.7, False),
+    "replay_msgs_per_s": (150_000.0, False),
+}
 ROTORPY_FIGURES = (
     "rotorpy_se3_update_us",
     "rotorpy_sim_realtime_factor",
@@ -59,9 +70,16 @@ def test_quick_bench_writes_every_figure(tmp_path: Path) -> None:
             assert _positive(doc[key]), (key, doc[key])
         else:
             assert doc[key] is None
+    ratio = doc["mcap_write_msgs_per_s"] * doc["controller_step_us"] / 1e6  # both of this run
+    assert doc["mcap_write_msgs_per_controller_step"] == pytest.approx(ratio)
+    for key, (bound, at_most) in RECORDER_TARGETS.items():
+        target = doc["targets"][key]
+        assert (target["bound"], target["at_most"]) == (bound, at_most)
+        assert target["met"] is (doc[key] <= bound if at_most else doc[key] >= bound)
     assert doc["run"]["quick"] is True
     assert doc["machine"]["nproc"] >= 1 and doc["machine"]["python"]
     assert "controller step" in run.stdout and "loop latency p99" in run.stdout
+    assert "Recorder per control step" in run.stdout and "MCAP write per controller step" in run.stdout
 
 
 def test_bench_refuses_a_json_file_in_a_missing_folder(tmp_path: Path) -> None:
@@ -73,6 +91,10 @@ def test_bench_refuses_a_json_file_in_a_missing_folder(tmp_path: Path) -> None:
     )
     assert run.returncode == 2
     assert "does not exist" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_the_full_run_flies_the_sample_helix_from_package_data() -> None:
+    assert helix_plan() == (Path(__file__).parent.parent / "flightplans" / "helix.toml").read_text()
 
 
 def _event(t_ns: int, t: float, kind: str) -> EventRecord:

@@ -16,7 +16,7 @@ from offboard.errors import OffboardError
 def _error_classes() -> dict[str, type[BaseException]]:
     found = {}
     for info in pkgutil.walk_packages(offboard.__path__, "offboard."):
-        if info.name in ("offboard.bench", "offboard.__main__"):  # RotorPy when present; running the command
+        if info.name == "offboard.__main__":  # running the command
             continue
         module = importlib.import_module(info.name)
         for name, obj in vars(module).items():

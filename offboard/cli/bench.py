@@ -21,7 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="measure controller, simulator, flight and log performance on this machine",
         description="Run each benchmark after a warm-up, repeat it, and print the median and best repeat against "
         "the targets: controller and reference steps, stub physics, a lockstep flight of flightplans/helix.toml, "
-        "loop latency in real time, MCAP write and replay, peak memory, and RotorPy's figures when it is installed. "
+        "loop latency in real time, the flight recorder's write (per message and per control step) and replay, peak "
+        "memory, and RotorPy's figures when it is installed. "
         "The full run takes about two minutes (under three on 2 cores).",
     )
     p.add_argument("--json", metavar="FILE", type=Path, help="also write the figures as JSON")
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json is not None and not args.json.parent.is_dir():
         raise UserError(f"{args.json}: folder {args.json.parent} does not exist")
     # Imported here, not at the top: every `offboard` command imports this module to build its parser.
-    from offboard.bench import FULL, QUICK, BenchError, format_table, run_bench
+    from offboard_bench import FULL, QUICK, BenchError, format_table, run_bench
 
     try:
         doc = run_bench(QUICK if args.quick else FULL, progress=_progress)

@@ -1,0 +1,111 @@
+"""The bench's flights: the real ``offboard fly`` in a child process against the built-in simulator, its peak RSS,
+and the plans it flies (a short generated plan, and the helix shipped with this package)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from dataclasses import dataclass
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+from offboard.log.reader import open_log
+from offboard.log.schema import EVENTS, SETPOINT
+from offboard_bench.report import FlyingPart, flying_part
+
+
+class BenchError(Exception):
+    """A measurement could not be made (a flight failed or hung); the message is one line."""
+
+
+def helix_plan() -> str:
+    """The text of ``flightplans/helix.toml`` (the fast flight of a full run), read as this package's data so that
+    an installed wheel has it too (in a checkout ``offboard_bench/helix.toml`` is a link to the sample plan)."""
+    return files("offboard_bench").joinpath("helix.toml").read_text()
+
+
+def short_plan(hold_s: float) -> str:
+    """A plan of a few seconds (take off to 1 m, hold ``hold_s``, end holding: no AUTO.LAND to wait for)."""
+    return f"""name = "bench-short"
+description = "offboard bench: take off to 1 m, hold {hold_s:g} s"
+
+[[segment]]
+mode = "takeoff"
+altitude = 1.0
+speed = 1.0
+
+[[segment]]
+mode = "hover"
+until = {{ after = {hold_s:g} }}
+"""
+
+
+def fly_argv(plan: Path, speed: str, log: Path, summary: Path) -> list[str]:
+    """The real ``offboard fly`` command, in a fresh interpreter, against the built-in simulator."""
+    return [sys.executable, "-m", "offboard", "fly", str(plan), "--speed", speed, "--log", str(log), "--summary",
+            str(summary)]  # fmt: skip
+
+
+# Runs argv[2:] in a forked child and writes its ru_maxrss (KiB) to argv[1]. Why a launcher: Linux keeps a process's
+# peak RSS across exec, and subprocess starts children with vfork, so a child of this (large) process would report
+# our own RSS as its peak. Forked from this small interpreter, the app's figure is its own (and its simulator's,
+# which it waits for and which is smaller).
+_PEAK_RSS_LAUNCHER = """import os, sys
+pid = os.fork()
+if pid == 0:
+    os.execv(sys.argv[2], sys.argv[2:])
+_, status, usage = os.wait4(pid, 0)
+with open(sys.argv[1], "w") as f:
+    f.write(str(usage.ru_maxrss))
+sys.exit(os.waitstatus_to_exitcode(status) % 256)
+"""
+
+
+@dataclass(frozen=True, slots=True)
+class FlightRun:
+    """One ``offboard fly`` run: its summary JSON, its log and the peak RSS of its process (MiB)."""
+
+    summary: dict[str, Any]
+    log: Path
+    peak_rss_mb: float
+
+
+def fly(plan: Path, speed: str, folder: Path, name: str, timeout_s: float) -> FlightRun:
+    """Fly ``plan`` with ``offboard fly`` in a child process; BenchError unless it completes within ``timeout_s``.
+
+    The peak RSS is the ``offboard fly`` process's ``ru_maxrss``: the larger of the app's and its simulator's."""
+    log, summary, output, rss = (folder / f"{name}{ext}" for ext in (".mcap", ".json", ".out", ".rss"))
+    argv = [sys.executable, "-c", _PEAK_RSS_LAUNCHER, str(rss), *fly_argv(plan, speed, log, summary)]
+    what = f"offboard fly {plan.name} --speed {speed}"
+    with open(output, "wb") as out:
+        process = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                   start_new_session=True)  # fmt: skip
+    try:
+        returncode = process.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)  # the launcher, the app and its simulator
+        process.wait()
+        last = _outcome(output.read_text(errors="replace"))
+        raise BenchError(f"{what} did not finish within {timeout_s:g} s; its output ended: {last}") from None
+    if returncode != 0 or not summary.exists():
+        raise BenchError(f"{what} failed (exit {returncode}): {_outcome(output.read_text(errors='replace'))}")
+    return FlightRun(json.loads(summary.read_text()), log, int(rss.read_text()) / 1024.0)
+
+
+def _outcome(output: str) -> str:
+    """The line of ``offboard fly``'s output that says how the flight ended (else its last line)."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    for prefix in ("NOT completed:", "offboard: error:"):
+        ends = [line for line in lines if line.startswith(prefix)]
+        if ends:
+            return ends[-1]
+    return lines[-1] if lines else "no output"
+
+
+def fast_flight(run: FlightRun) -> FlyingPart:
+    """The flying part of a lockstep flight, from its log."""
+    return flying_part(open_log(run.log).records(SETPOINT, EVENTS))
