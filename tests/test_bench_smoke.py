@@ -9,14 +9,26 @@ import json
 import math
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import pytest
 
+from offboard.log import schema
+from offboard.log.reader import open_log
 from offboard.log.schema import EventKind, EventRecord, SetpointRecord
 from offboard_bench import FULL
 from offboard_bench.flights import helix_plan
-from offboard_bench.report import Figure, cpu_model, cpu_pressure_some_avg60, flying_part, format_table, result_document
+from offboard_bench.measure import logged_steps, recorder_runs
+from offboard_bench.report import (
+    Figure,
+    cpu_model,
+    cpu_pressure_some_avg60,
+    flying_part,
+    format_table,
+    product,
+    result_document,
+)
 
 FIGURES = (
     "controller_step_us",
@@ -124,6 +136,24 @@ def test_flying_part_runs_from_the_first_segment_to_the_last_setpoint() -> None:
 def test_flying_part_of_a_plan_that_never_flew_is_an_error() -> None:
     with pytest.raises(ValueError, match="never flew"):
         flying_part([_setpoint(0, 0.5), _event(1, 1.0, EventKind.SEGMENT_START)])
+
+
+def test_the_recorder_gets_each_step_as_the_runner_records_it(tmp_path: Path) -> None:
+    steps = logged_steps(25, 250.0)
+    runs = recorder_runs(tmp_path / "steps.mcap", steps, repeats=1)
+    log = open_log(tmp_path / "steps.mcap")
+    topics = (schema.STATE, schema.REFERENCE_TRAJECTORY, schema.CONTROL, schema.HOVER_THRUST, schema.SETPOINT)
+    per_kind = Counter(type(record) for record in log.records(*topics))
+    assert len(per_kind) == len(topics) and set(per_kind.values()) == {len(steps)}
+    assert sum(1 for m in log.messages() if m.topic == schema.MAVLINK_IN) == 2 * len(steps)
+    [run] = runs
+    assert run.steps == len(steps) and run.messages == log.message_count
+    assert run.us_per_step == pytest.approx(run.seconds / len(steps) * 1e6)
+
+
+def test_messages_per_controller_step_is_the_product_of_the_two_figures() -> None:
+    write, step_us = Figure(40_000.0, 50_000.0), Figure(25.0, 20.0)
+    assert product(write, step_us, 1e-6) == Figure(pytest.approx(1.0), pytest.approx(1.0))
 
 
 def test_figure_best_is_the_lowest_time_or_the_highest_rate() -> None:
