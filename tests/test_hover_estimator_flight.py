@@ -60,7 +60,7 @@ def test_the_heavier_vehicle_completes_the_plan_and_holds_altitude(heavy: HeavyF
     assert hold["rms_position_error_m"] < 0.02
     last_second = [c for c in heavy.log.records(CONTROL) if heavy.hold_end - 1.0 <= c.t <= heavy.hold_end]
     assert len(last_second) > 200
-    assert max(abs(c.e_x[2]) for c in last_second) < 0.02  # without the estimator it sags ~0.74 m
+    assert max(abs(c.control.e_x[2]) for c in last_second) < 0.02  # without the estimator it sags ~0.74 m
 
 
 def test_the_logged_estimate_approaches_the_true_hover_thrust(heavy: HeavyFlight) -> None:

@@ -1,22 +1,28 @@
-"""Reading flight logs back: complete logs through their summary, and logs cut off anywhere (kill -9, power loss)
-recovered up to their last complete chunk, with a warning, never an exception."""
+"""Reading flight logs back: complete logs through their summary, logs cut off anywhere (kill -9, power loss)
+recovered up to their last complete chunk, with a warning, never an exception, and typed records chosen by each
+channel's schema and encoding, whichever MCAP writer wrote the file."""
 
 from __future__ import annotations
 
+import math
 import random
 import re
 import shutil
+import struct
 import warnings
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from mcap.writer import CompressionType, Writer
 from test_log_recorder import fly_synthetic
 
 from offboard.log import schema
 from offboard.log.reader import FlightLog, LogError, TruncatedLogWarning, open_log
+from offboard.log.schema import StateRecord
 from offboard.log.summary import summarize
+from offboard.state import RigidBodyState
 
 WARNING = re.compile(r"recovered (\d+) messages up to t=\d+\.\d s \(log was not closed cleanly\)")
 
@@ -52,8 +58,18 @@ def test_a_complete_log_opens_from_its_summary(chunked: Path, everything: list) 
         log = open_log(chunked)
     assert log.complete and log.plan == "synthetic"
     assert log.message_count == len(everything) == sum(c.message_count for c in log.channels.values())
-    assert log.channels[schema.STATE].schema_name == "offboard.VehicleState"
-    assert log.channels[schema.TF].schema_name == "foxglove.FrameTransform"
+    assert (log.channels[schema.STATE].schema_name, log.channels[schema.STATE].message_encoding) == (
+        "offboard/VehicleState",
+        "ros1",
+    )
+    assert (log.channels[schema.TF].schema_name, log.channels[schema.TF].message_encoding) == (
+        "foxglove.FrameTransform",
+        "protobuf",
+    )
+    assert (log.channels[schema.EVENTS].schema_name, log.channels[schema.EVENTS].message_encoding) == (
+        "offboard.Event",
+        "json",
+    )
     assert (log.start_ns, log.end_ns) == (min(t for _, t, _ in everything), max(t for _, t, _ in everything))
     assert log.duration_s == pytest.approx((log.end_ns - log.start_ns) * 1e-9)
 
@@ -61,7 +77,16 @@ def test_a_complete_log_opens_from_its_summary(chunked: Path, everything: list) 
 def test_messages_come_in_the_order_they_were_recorded(chunked: Path) -> None:
     log = open_log(chunked)
     kinds = [type(r).__name__ for r in log.records(schema.STATE, schema.CONTROL, schema.SETPOINT)]
-    assert kinds[:6] == ["StateRecord", "ControlRecord", "SetpointRecord"] * 2
+    assert kinds == ["StateRecord", "ControlRecord", "SetpointRecord"] * 150  # one step after the other
+    step = [type(r).__name__ for r in log.records()][:12]
+    assert step[step.index("StateRecord") :][:6] == [
+        "StateRecord",
+        "ReferenceRecord",
+        "ControlRecord",
+        "HoverThrustRecord",
+        "SetpointRecord",
+        "MavlinkRecord",
+    ]
     topics = {m.topic for m in log.messages(schema.TF, schema.LOG)}
     assert topics == {schema.TF, schema.LOG}
 
@@ -185,3 +210,61 @@ def test_a_log_copied_while_recording_reads_like_a_crashed_one(tmp_path: Path) -
     rec.close()
     log, _ = _recover(tmp_path / "copy.mcap")
     assert [r.state for r in log.records(schema.STATE)] == flight.states
+
+
+# --- typed records: decoders by schema and encoding, whoever wrote the file -------------------------------------------
+
+
+def test_recovered_records_are_the_complete_logs_first_records(chunked: Path, tmp_path: Path) -> None:
+    complete = list(open_log(chunked).records())
+    size = chunked.stat().st_size
+    counts = []
+    for fraction in (0.3, 0.6, 0.9):
+        log, _ = _recover(_cut(chunked, tmp_path / "cut.mcap", round(fraction * size)))
+        recovered = list(log.records())
+        assert recovered == complete[: len(recovered)]  # typed, value for value
+        counts.append(len(recovered))
+    assert 0 < counts[0] < counts[1] <= counts[2] <= len(complete)
+
+
+def test_decoders_are_chosen_by_schema_name_and_encoding() -> None:
+    assert schema.decoder("/px4/truth", "offboard/VehicleState", "ros1") is schema.VEHICLE_STATE.record
+    assert schema.decoder("/mavlink/out", "offboard/MavlinkDatagram", "ros1") is schema.DATAGRAM_OUT.record
+    assert schema.decoder("/mavlink/in", "offboard/MavlinkDatagram", "ros1") is schema.DATAGRAM_IN.record
+    assert schema.decoder("/vehicle/state", "offboard/VehicleState", "json") is None  # no such JSON schema
+    assert schema.decoder("/vehicle/state", "offboard.VehicleState", "json") is not None  # the earlier JSON format
+    assert schema.decoder("/vehicle/state", "offboard.VehicleState", "ros1") is None
+    assert schema.decoder("/tf", "foxglove.FrameTransform", "protobuf") is None
+    assert schema.decoder("/events", schema.EVENT_SCHEMA_NAME, "json") is not None
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.LZ4, CompressionType.ZSTD])
+def test_a_log_written_by_another_mcap_writer_reads_by_its_schemas(tmp_path: Path, compression) -> None:
+    """The reader walks the chunks itself: an MCAP from the reference ``mcap`` writer (any compression, a channel
+    under another topic with the VehicleState schema, as ``offboard log merge`` writes ``/px4/truth``) reads back as
+    typed records, and a channel of an unknown schema is skipped by ``records()`` and refused by name."""
+    path = tmp_path / "other.mcap"
+    states = [RigidBodyState(0.1 * i, (1.0, 2.0, float(i)), (0.0, math.nan, -math.inf)) for i in range(50)]
+    with open(path, "wb") as f:
+        writer = Writer(f, chunk_size=512, compression=compression)
+        writer.start()
+        c = schema.VEHICLE_STATE
+        sid = writer.register_schema(c.schema_name, "ros1msg", c.schema_text.encode())
+        truth = writer.register_channel("/px4/truth", "ros1", sid)
+        other = writer.register_channel("/other", "cdr", writer.register_schema("pkg/Other", "ros2msg", b"int8 a"))
+        for i, s in enumerate(states):
+            data = c.encode(s.t, s.x, s.v, s.R, s.Omega)
+            writer.add_message(truth, log_time=i, data=data, publish_time=i)
+            writer.add_message(other, log_time=i, data=b"\x00\x01\x00\x00\x07", publish_time=i)
+        writer.finish()
+    log = open_log(path)
+    assert log.complete and log.channels["/px4/truth"].message_count == 50
+    records = list(log.records())
+    assert all(isinstance(r, StateRecord) for r in records)
+    assert [r.log_time_ns for r in records] == list(range(50))
+    for got, want in zip((r.state for r in records), states, strict=True):
+        assert [struct.pack("<d", a) for a in (*got.x, *got.v)] == [struct.pack("<d", a) for a in (*want.x, *want.v)]
+        assert (got.t, got.R, got.Omega) == (want.t, want.R, want.Omega)
+    with pytest.raises(ValueError, match="/other"):
+        next(log.records("/other"))
+    assert len(list(log.messages("/other"))) == 50

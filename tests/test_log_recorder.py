@@ -1,35 +1,45 @@
-"""The flight recorder: every channel with its schema, exact MAVLink bytes, values back bit for bit, frames for
-Foxglove, and a file that survives Ctrl-C, SIGTERM, a normal exit without close(), and kill -9.
+"""The flight recorder: every channel with its schema, exact MAVLink bytes, values back bit for bit (NaN and
+infinities included), Foxglove's views, and a file that survives a full disk, Ctrl-C, SIGTERM, a normal exit without
+close(), and kill -9.
 
-Logs are written from a synthetic closed loop (a vehicle that lags a hover-then-circle reference, made-up controller
-outputs, real MAVLink bytes packed with pymavlink) and read back with the plain ``mcap`` reader.
+Logs are written from a synthetic closed loop (a vehicle that lags a hover-then-circle-then-tilt reference, made-up
+controller outputs, real MAVLink bytes packed with pymavlink), one ``Recorder.step`` per control step as the runner
+does, and read back twice: with :func:`offboard.log.reader.open_log`, and independently with the plain ``mcap``
+reader and the ROS 1 and protobuf decoders of ``mcap-ros1-support`` and ``mcap-protobuf-support``, which know
+nothing of this project but the schema stored in the log.
 """
 
 from __future__ import annotations
 
-import base64
+import io
 import itertools
 import json
 import math
 import signal
+import struct
 import subprocess
 import sys
-import time
 import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pytest
+from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
+from mcap_ros1.decoder import DecoderFactory as Ros1Decoders
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard import __version__
 from offboard.control.lee import ControlOutput
+from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint
 from offboard.control.thrust import HoverThrustTracker, track
-from offboard.geometry import Mat3, Quat, Vec3, matvec, quat_to_rot, rot_to_quat, so3_exp
+from offboard.geometry import Mat3, Quat, Vec3, matvec, quat_to_rot, so3_exp
+from offboard.link.framing import frame_ids
 from offboard.link.transport import Frame
-from offboard.log import schema
+from offboard.log import schema, views
 from offboard.log.reader import TruncatedLogWarning, open_log
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind, LogError
@@ -37,7 +47,7 @@ from offboard.reference import AttitudePoint, TrajectoryPoint
 from offboard.state import RigidBodyState
 
 STEP_S = 0.004  # 250 Hz control
-VIEW_PERIOD_NS = 20_000_000
+VIEW_PERIOD_NS = 20_000_000  # the 3-D views at <= 50 Hz
 
 
 class ManualClock:
@@ -56,6 +66,7 @@ class Flight:
     datagrams_in: list[tuple[float, bytes]] = field(default_factory=list)
     datagrams_out: list[tuple[float, bytes]] = field(default_factory=list)
     states: list[RigidBodyState] = field(default_factory=list)
+    rotations: list[Vec3] = field(default_factory=list)  # the rotation vector each state's R was made from
     references: list[tuple[str, TrajectoryPoint | AttitudePoint]] = field(default_factory=list)
     controls: list[ControlOutput] = field(default_factory=list)
     setpoints: list[tuple[int, Quat, Vec3, float, float]] = field(default_factory=list)
@@ -65,6 +76,7 @@ class Flight:
 
 
 SEGMENTS = (("hover", "position"), ("circle", "position"), ("tilt", "attitude"))
+TILT = (0.1, 0.0, 0.0)
 
 
 def _segment_at(k: int, steps: int) -> tuple[str, str]:
@@ -79,13 +91,14 @@ def _reference(k: int, steps: int) -> TrajectoryPoint | AttitudePoint:
     if name == "circle":
         c, s = math.cos(2.0 * t), math.sin(2.0 * t)
         return TrajectoryPoint(x=(c - 1.0, s, -1.5), v=(-2 * s, 2 * c, 0.0), a=(-4 * c, -4 * s, 0.0), b1=(c, s, 0.0))
-    return AttitudePoint(R=so3_exp((0.1, 0.0, 0.0)), Omega=(0.2, 0.0, 0.0), dOmega=(0.0, 0.0, 0.0))
+    return AttitudePoint(R=so3_exp(TILT), Omega=(0.2, 0.0, 0.0), dOmega=(0.0, 0.0, 0.0))
 
 
 def fly_synthetic(
-    path: Path, steps: int = 200, *, flush_every: int | None = None, close: bool = True, **recorder_kwargs
+    path: Path, steps: int = 200, *, flush_every: int | None = None, close: bool = True, **recorder_kwargs: Any
 ) -> tuple[Flight, Recorder]:
-    """A vehicle at 250 Hz that follows its reference with a first-order lag, recorded as the runner will."""
+    """A vehicle at 250 Hz that follows its reference with a first-order lag, recorded as the runner records it:
+    datagrams as they cross the link, events as they happen, one ``step`` after the setpoint is out."""
     clock = recorder_kwargs.pop("clock", ManualClock())
     recorder_kwargs.setdefault("epoch_ns", 0)
     vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
@@ -107,10 +120,11 @@ def fly_synthetic(
         target = ref.x if isinstance(ref, TrajectoryPoint) else x
         x = tuple(xi + 0.2 * (ti - xi) for xi, ti in zip(x, target, strict=True))  # type: ignore[assignment]
         v = tuple((ti - xi) * 5.0 for xi, ti in zip(x, target, strict=True))
-        R = so3_exp((0.01 * math.sin(k), -0.02 * math.cos(k), 0.003 * k))
+        rotation = (0.01 * math.sin(k), -0.02 * math.cos(k), 0.003 * k)
+        R = so3_exp(rotation)
         Omega = (0.01 * k, -0.02, 0.3)
         state = RigidBodyState(t_vehicle, x, v, R, Omega)  # type: ignore[arg-type]
-        q = rot_to_quat(R)
+        q = schema.quat_of(R)
         boot_ms = round(t_vehicle * 1e3)
         att = _pack(vehicle, mavlink.MAVLink_attitude_quaternion_message(boot_ms, *q, *Omega, [0.0, 0.0, 0.0, 0.0]))
         pos = _pack(vehicle, mavlink.MAVLink_local_position_ned_message(boot_ms, *x, *v))
@@ -118,8 +132,6 @@ def fly_synthetic(
         for data in (att, pos):
             rec.mavlink_in(t_recv, data)
             flight.datagrams_in.append((t_recv, data))
-        rec.state(state)
-        flight.states.append(state)
         name, mode = _segment_at(k, steps)
         if name != segment:
             if segment is None:
@@ -131,24 +143,38 @@ def fly_synthetic(
                 rec.plan_path(name, points)  # type: ignore[arg-type]
                 flight.paths[name] = points  # type: ignore[assignment]
             segment = name
-        rec.reference(ref, name)
-        flight.references.append((name, ref))
         e_x = tuple(xi - ti for xi, ti in zip(x, target, strict=True))
         M = (0.01, -0.02, 0.001 * k)
         out = ControlOutput(9.81 + k * 1e-3, M, R, Omega, (0.0, 0.1, 0.0), e_x, v, (0.01, 0.0, -0.01), (0.0, 0.02, 0.0),
-                         1e-4 * k)  # type: ignore[arg-type]  # fmt: skip
-        rec.control(out)
-        flight.controls.append(out)
-        type_mask, thrust, latency = 7, 0.49 + 1e-4 * k, 0.0007 + 1e-6 * k
+                            1e-4 * k)  # type: ignore[arg-type]  # fmt: skip
+        thrust, latency = 0.49 + 1e-4 * k, 0.0007 + 1e-6 * k
         tracker = HoverThrustTracker.start(state) if tracker is None else track(tracker, state, thrust)
-        rec.hover_thrust(tracker)
-        flight.hover.append(tracker)
+        if mode == "position":
+            setpoint: AttitudeSetpoint | RateSetpoint = AttitudeSetpoint(q, thrust)
+            expected = (AttitudeSetpoint.TYPE_MASK, q, (0.0, 0.0, 0.0), thrust, latency)
+        else:
+            setpoint = RateSetpoint((0.2, -0.1, 0.05), thrust)
+            expected = (RateSetpoint.TYPE_MASK, (1.0, 0.0, 0.0, 0.0), (0.2, -0.1, 0.05), thrust, latency)
         t_send = clock.t
-        sent = _pack(app, mavlink.MAVLink_set_attitude_target_message(boot_ms, 1, 1, type_mask, q, 0, 0, 0, thrust))
+        sent = _pack(app, mavlink.MAVLink_set_attitude_target_message(boot_ms, 1, 1, setpoint.TYPE_MASK, q,
+                                                                      *expected[2], thrust))  # fmt: skip
         rec.mavlink_out(t_send, sent)
         flight.datagrams_out.append((t_send, sent))
-        rec.setpoint(type_mask, q, (0.0, 0.0, 0.0), thrust, latency)
-        flight.setpoints.append((type_mask, q, (0.0, 0.0, 0.0), thrust, latency))
+        rec.step(
+            state,
+            setpoint=setpoint,
+            latency_s=latency,
+            segment=name,
+            reference=ref,
+            control=out,
+            hover_thrust=tracker,
+        )
+        flight.states.append(state)
+        flight.rotations.append(rotation)
+        flight.references.append((name, ref))
+        flight.controls.append(out)
+        flight.hover.append(tracker)
+        flight.setpoints.append(expected)
         if k == steps // 3:
             event(EventKind.STATUSTEXT, "Takeoff detected", severity=6)
         if flush_every and (k + 1) % flush_every == 0:
@@ -171,9 +197,40 @@ def _pack(mav: mavlink.MAVLink, msg: mavlink.MAVLink_message) -> bytes:
     return data
 
 
-def _mcap_messages(path: Path, topic: str) -> list:
+def _decoded(path: Path, topic: str) -> list[tuple[int, Any]]:
+    """(log time, message) of every message of ``topic``, decoded independently of this project: ROS 1 by
+    mcap-ros1-support from the ros1msg text in the log, protobuf by mcap-protobuf-support from the log's
+    FileDescriptorSet, JSON by json."""
+    ros1, protobuf = Ros1Decoders(), ProtobufDecoders()
+    out = []
     with open(path, "rb") as f:
-        return [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages(topics=[topic])]
+        for sch, channel, message in make_reader(f).iter_messages(topics=[topic]):
+            if channel.message_encoding == "json":
+                decode: Callable[[bytes], Any] | None = json.loads
+            else:
+                decode = ros1.decoder_for(channel.message_encoding, sch) or protobuf.decoder_for(
+                    channel.message_encoding, sch
+                )
+            assert decode is not None, f"{topic}: no independent decoder for {channel.message_encoding}"
+            out.append((message.log_time, decode(message.data)))
+    return out
+
+
+def _bits(x: float) -> bytes:
+    return struct.pack("<d", x)
+
+
+def _vec(m: Any) -> Vec3:
+    return (m.x, m.y, m.z)
+
+
+def _quat_wxyz(m: Any) -> Quat:
+    return (m.w, m.x, m.y, m.z)
+
+
+def _matrix(flat: Any) -> Mat3:
+    flat = list(flat)
+    return (tuple(flat[0:3]), tuple(flat[3:6]), tuple(flat[6:9]))  # type: ignore[return-value]
 
 
 def _view_times_ok(view_ns: list[int], source_ns: list[int]) -> bool:
@@ -183,17 +240,49 @@ def _view_times_ok(view_ns: list[int], source_ns: list[int]) -> bool:
     return set(view_ns) <= set(source_ns) and all(VIEW_PERIOD_NS <= g < VIEW_PERIOD_NS + step for g in gaps)
 
 
+def _quat_of_rotation_vector(w: Vec3) -> Quat:
+    """The quaternion of exp([w]x), straight from the axis and angle: independent of any matrix -> quaternion code."""
+    angle = math.sqrt(sum(c * c for c in w))
+    s = math.sin(angle / 2) / angle
+    return (math.cos(angle / 2), w[0] * s, w[1] * s, w[2] * s)
+
+
+def _rot_of_euler(roll: float, pitch: float, yaw: float) -> Mat3:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), written out."""
+    cr, sr, cp, sp, cy, sy = (f(a) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+
+
+def _flat(R: Mat3) -> list[float]:
+    return [x for row in R for x in row]
+
+
+# --- channels, schemas, bytes ----------------------------------------------------------------------------------------
+
+
 def test_every_channel_has_its_schema_encoding_and_message_count(flight: Flight) -> None:
     with open(flight.path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
     channels = {ch.topic: ch for ch in summary.channels.values()}
-    assert set(channels) == {spec.topic for spec in schema.CHANNELS}
-    for spec in schema.CHANNELS:
-        ch = channels[spec.topic]
-        assert ch.message_encoding == "json"
-        assert summary.schemas[ch.schema_id].name == spec.schema_name
-        assert summary.schemas[ch.schema_id].encoding == "jsonschema"
+    data = {c.topic: c for c in schema.DATA_CHANNELS}
+    view_schemas = dict(schema.VIEW_CHANNELS)
+    assert set(channels) == {*data, *view_schemas, schema.EVENTS}
+    for topic, ch in channels.items():
+        sch = summary.schemas[ch.schema_id]
+        if topic in data:
+            assert (ch.message_encoding, sch.encoding, sch.name) == ("ros1", "ros1msg", data[topic].schema_name)
+            assert sch.data.decode() == data[topic].schema_text
+        elif topic in view_schemas:
+            fg = view_schemas[topic]
+            assert (ch.message_encoding, sch.encoding, sch.name, sch.data) == ("protobuf", "protobuf", fg.name, fg.data)
+        else:
+            assert (ch.message_encoding, sch.encoding, sch.name) == ("json", "jsonschema", schema.EVENT_SCHEMA_NAME)
+            assert json.loads(sch.data) == schema.EVENT_SCHEMA
     counts = {topic: summary.statistics.channel_message_counts.get(ch.id, 0) for topic, ch in channels.items()}
     n = len(flight.states)
     n_trajectory = sum(isinstance(r, TrajectoryPoint) for _, r in flight.references)
@@ -205,31 +294,30 @@ def test_every_channel_has_its_schema_encoding_and_message_count(flight: Flight)
     assert counts[schema.EVENTS] == counts[schema.LOG] == len(flight.events)
     assert counts[schema.PLAN_PATH] == len(flight.paths)
     assert counts[schema.TF_STATIC] == 1
-    state_ns = [t for t, _ in _mcap_messages(flight.path, schema.STATE)]
+    state_ns = [t for t, _ in _decoded(flight.path, schema.STATE)]
     for topic in (schema.TF, schema.VEHICLE_POSE):
-        assert _view_times_ok([t for t, _ in _mcap_messages(flight.path, topic)], state_ns)
-    reference_ns = [t for t, _ in _mcap_messages(flight.path, schema.REFERENCE_TRAJECTORY)]
-    assert _view_times_ok([t for t, _ in _mcap_messages(flight.path, schema.REFERENCE_POSE)], reference_ns)
+        assert _view_times_ok([t for t, _ in _decoded(flight.path, topic)], state_ns), topic
+    reference_ns = [t for t, _ in _decoded(flight.path, schema.REFERENCE_TRAJECTORY)]
+    assert _view_times_ok([t for t, _ in _decoded(flight.path, schema.REFERENCE_POSE)], reference_ns)
 
 
 def test_raw_mavlink_bytes_round_trip_exactly_and_reparse(flight: Flight) -> None:
+    log = open_log(flight.path)
     for topic, sent in ((schema.MAVLINK_IN, flight.datagrams_in), (schema.MAVLINK_OUT, flight.datagrams_out)):
-        logged = _mcap_messages(flight.path, topic)
-        assert len(logged) == len(sent)
+        records = list(log.records(topic))
+        independent = _decoded(flight.path, topic)
+        assert len(records) == len(independent) == len(sent)
         parser = mavlink.MAVLink(None)
-        for (t_ns, body), (t, data) in zip(logged, sent, strict=True):
-            raw = base64.b64decode(body["data"])
-            assert raw == data
-            assert t_ns == round(t * 1e9)
-            (msg,) = parser.parse_buffer(raw)
+        for record, (t_ns, message), (t, data) in zip(records, independent, sent, strict=True):
+            assert record.data == bytes(message.data) == data
+            assert record.log_time_ns == t_ns == round(t * 1e9)
+            assert record.direction == topic.rsplit("/", 1)[1]
+            (msg,) = parser.parse_buffer(record.data)
             assert msg.get_msgbuf() == data
-            frame = body["frames"][0]
-            assert (frame["msgid"], frame["name"]) == (msg.get_msgId(), msg.get_type())
-            assert (frame["sysid"], frame["compid"], frame["seq"]) == (msg.get_srcSystem(), msg.get_srcComponent(),
-                                                                         msg.get_seq())  # fmt: skip
+            assert message.messages == msg.get_type()  # the derived label Foxglove shows and filters on
 
 
-def test_frame_headers_walk_datagrams_of_several_and_signed_frames() -> None:
+def test_datagram_labels_walk_datagrams_of_several_signed_and_torn_frames() -> None:
     mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=8)
     a = mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mav)
     mav.seq = 1  # pack() leaves the sequence to send()
@@ -241,32 +329,78 @@ def test_frame_headers_walk_datagrams_of_several_and_signed_frames() -> None:
     mav.signing.timestamp = 1
     c = mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(mav)
     assert len(c) == len(a) + 13
-    assert schema.frame_headers(a + b + c) == [(0, 7, 8, 0), (2, 7, 8, 1), (0, 7, 8, 2)]
-    assert schema.frame_headers(a + b[:-1]) == [(0, 7, 8, 0)]  # a torn frame is not a frame
-    assert schema.frame_headers(b"\x00garbage" + a) == []
-    body = json.loads(schema.encode_datagram(b"\x00garbage"))
-    assert base64.b64decode(body["data"]) == b"\x00garbage" and body["frames"] == []
+    v1 = mavlink.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
+    v1_frame = mavlink.MAVLink(None, srcSystem=7, srcComponent=8)
+    v1_frame.WIRE_PROTOCOL_VERSION = "1.0"
+    old = v1.pack(v1_frame, force_mavlink1=True)
+    assert old[0] == 0xFE
+    assert frame_ids(a + b + c) == [0, 2, 0]
+    assert frame_ids(old + b) == [0, 2]
+    assert frame_ids(a + b[:-1]) == [0]  # a torn frame is not a frame
+    assert frame_ids(b"\x00garbage" + a) == []
+    assert frame_ids(b"") == []
+    assert schema.message_names(a) == "HEARTBEAT"
+    assert schema.message_names(a + b + c) == "HEARTBEAT,SYSTEM_TIME,HEARTBEAT"
+    unknown = bytearray(a)
+    unknown[7:10] = (54321).to_bytes(3, "little")  # an id common.xml does not have
+    assert schema.message_names(bytes(unknown)) == "UNKNOWN_54321"
+    data = schema.DATAGRAM_IN.encode(b"\x00garbage")
+    assert schema.DATAGRAM_IN.decode(data) == (b"\x00garbage",)
+    assert data == struct.pack("<I", 8) + b"\x00garbage" + struct.pack("<I", 0)  # messages: ""
 
 
 def test_values_read_back_bit_for_bit(flight: Flight) -> None:
     log = open_log(flight.path)
-    states = [r.state for r in log.records(schema.STATE)]
-    assert states == flight.states
+    states = list(log.records(schema.STATE))
+    assert [r.state for r in states] == flight.states
     refs = list(log.records(schema.REFERENCE_TRAJECTORY, schema.REFERENCE_ATTITUDE))
     assert [(r.segment, r.point) for r in refs] == flight.references
     assert [r.t for r in refs] == [s.t for s in flight.states]
     controls = list(log.records(schema.CONTROL))
-    assert [ControlOutput(*(getattr(c, f) for f in ControlOutput.__slots__)) for c in controls] == flight.controls
+    assert [c.control for c in controls] == flight.controls
+    assert [c.t for c in controls] == [s.t for s in flight.states]
     setpoints = [(s.type_mask, s.q, s.body_rates, s.thrust, s.latency_s) for s in log.records(schema.SETPOINT)]
     assert setpoints == flight.setpoints
     fields = ("hover_thrust", "variance", "valid", "in_air", "accel_z", "thrust_z", "innovation",
               "innovation_variance", "test_ratio", "accel_noise_var")  # fmt: skip
     hover = [(h.t, *(getattr(h, f) for f in fields)) for h in log.records(schema.HOVER_THRUST)]
-    assert hover == [(s.t, h.hover_thrust, h.estimate.hover_thrust_var, h.estimate.valid, h.in_air, h.accel_z,
-                      h.thrust_z, h.estimate.innov, h.estimate.innov_var, h.estimate.test_ratio, h.estimate.accel_var)
-                     for s, h in zip(flight.states, flight.hover, strict=True)]  # fmt: skip
+    assert hover == [(s.t, h.estimate.hover_thrust, h.estimate.hover_thrust_var, h.estimate.valid, h.in_air,
+                      h.accel_z, h.thrust_z, h.estimate.innov, h.estimate.innov_var, h.estimate.test_ratio,
+                      h.estimate.accel_var) for s, h in zip(flight.states, flight.hover, strict=True)]  # fmt: skip
     events = [(e.kind, e.text, e.fields) for e in log.records(schema.EVENTS)]
     assert events == flight.events
+    # Every record of one step carries the step's log time: the recorder's clock when step() was called.
+    step_ns = [r.log_time_ns for r in states]
+    assert [r.log_time_ns for r in controls] == step_ns == [r.log_time_ns for r in log.records(schema.SETPOINT)]
+
+
+def test_non_finite_values_read_back_natively(tmp_path: Path) -> None:
+    """NaN (with its payload and sign), infinities and -0.0 go through bit for bit, in the typed records and for an
+    independent ROS 1 decoder alike."""
+    path = tmp_path / "nan.mcap"
+    odd_nan = struct.unpack("<d", struct.pack("<Q", 0xFFF8_0000_DEAD_BEEF))[0]
+    x = (math.inf, -math.inf, -0.0)
+    v = (math.nan, odd_nan, 5e-324)
+    R = ((math.nan,) * 3,) * 3
+    control = ControlOutput(math.nan, (0.0, -0.0, math.inf), R, (0.0,) * 3, (0.0,) * 3, (math.nan,) * 3, (0.0,) * 3,
+                            (0.0,) * 3, (0.0,) * 3, -math.inf)  # type: ignore[arg-type]  # fmt: skip
+    with Recorder(path, epoch_ns=0, clock=ManualClock()) as rec:
+        rec.step(RigidBodyState(1.0, x, v, R), control=control, setpoint=AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5))
+    log = open_log(path)
+    (s,) = log.records(schema.STATE)
+    assert [_bits(a) for a in (*s.state.x, *s.state.v)] == [_bits(a) for a in (*x, *v)]
+    assert all(math.isnan(a) for row in s.state.R for a in row)
+    (c,) = log.records(schema.CONTROL)
+    assert math.isnan(c.control.f) and c.control.Psi == -math.inf
+    assert [_bits(a) for a in c.control.M] == [_bits(a) for a in control.M]
+    (sp,) = log.records(schema.SETPOINT)
+    assert math.isnan(sp.latency_s)  # the default: no latency measured
+    ((_, state),) = _decoded(path, schema.STATE)
+    assert [_bits(a) for a in (*_vec(state.x), *_vec(state.v))] == [_bits(a) for a in (*x, *v)]
+    # A degenerate attitude (a controller gone wrong) is still logged: its quaternion and angles are NaN.
+    assert all(math.isnan(a) for a in (*_quat_wxyz(state.q), state.euler.roll, state.euler.pitch, state.euler.yaw))
+    ((_, ctl),) = _decoded(path, schema.CONTROL)
+    assert all(math.isnan(a) for a in _quat_wxyz(ctl.q_c))
 
 
 def test_link_frames_are_recorded_with_their_times(tmp_path: Path) -> None:
@@ -285,182 +419,165 @@ def test_link_frames_are_recorded_with_their_times(tmp_path: Path) -> None:
 
 
 def test_derived_fields_for_plots(flight: Flight) -> None:
-    state = _mcap_messages(flight.path, schema.STATE)[7][1]
-    s = flight.states[7]
-    q = rot_to_quat(s.R)
-    assert (state["q"]["w"], state["q"]["x"], state["q"]["y"], state["q"]["z"]) == q
-    assert state["R"] == [x for row in s.R for x in row]
-    roll, pitch, yaw = (state["euler"][k] for k in ("roll", "pitch", "yaw"))
-    R = quat_to_rot(_quat_from_euler(roll, pitch, yaw))
-    assert [x for row in R for x in row] == pytest.approx(state["R"], abs=1e-12)
+    """The quaternion and Euler angles written beside each attitude matrix, checked against computations that share
+    no code with the recorder's: the quaternion from the rotation vector the matrix was made from, the matrix
+    rebuilt from the angles."""
+    states = _decoded(flight.path, schema.STATE)
+    controls = _decoded(flight.path, schema.CONTROL)
+    assert len(states) == len(controls) == len(flight.states)
+    for (_, state), (_, control), s, w in zip(states, controls, flight.states, flight.rotations, strict=True):
+        assert _flat(s.R) == list(state.R)
+        q = _quat_wxyz(state.q)
+        expected = _quat_of_rotation_vector(w)
+        if expected[0] < 0:
+            expected = tuple(-c for c in expected)
+        assert q == pytest.approx(expected, abs=1e-12)
+        assert q[0] >= 0.0 and sum(c * c for c in q) == pytest.approx(1.0, abs=1e-14)
+        e = state.euler
+        assert abs(e.pitch) <= math.pi / 2 and -math.pi <= e.roll <= math.pi and -math.pi <= e.yaw <= math.pi
+        assert _flat(_rot_of_euler(e.roll, e.pitch, e.yaw)) == pytest.approx(list(state.R), abs=1e-12)
+        assert _quat_wxyz(control.q_c) == q  # R_c is R in the synthetic flight
+        ec = control.euler_c
+        assert (ec.roll, ec.pitch, ec.yaw) == (e.roll, e.pitch, e.yaw)
+    tilt = [ref for _, ref in _decoded(flight.path, schema.REFERENCE_ATTITUDE)]
+    assert tilt
+    for ref in tilt:
+        assert _quat_wxyz(ref.q) == pytest.approx(_quat_of_rotation_vector(TILT), abs=1e-12)
+        assert (ref.euler.roll, ref.euler.pitch, ref.euler.yaw) == pytest.approx((TILT[0], 0.0, 0.0), abs=1e-12)
 
 
-def _quat_from_euler(roll: float, pitch: float, yaw: float) -> Quat:
-    cr, sr, cp, sp, cy, sy = (f(a / 2) for a in (roll, pitch, yaw) for f in (math.cos, math.sin))
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)  # fmt: skip
+def test_every_data_message_decodes_the_same_with_an_independent_ros1_decoder(flight: Flight) -> None:
+    """Each ros1msg schema in the log parses as a ROS 1 message definition (mcap-ros1-support generates a class
+    from it), its layout is exactly the encoded one (the class reads each message to its end and writes it back byte
+    for byte), and the values it reads are the typed records'."""
+    with open(flight.path, "rb") as f:
+        raw = {}
+        for _, channel, message in make_reader(f).iter_messages():
+            raw.setdefault(channel.topic, []).append(message.data)
+    log = open_log(flight.path)
+    for channel in schema.DATA_CHANNELS:
+        decoded = [m for _, m in _decoded(flight.path, channel.topic)]
+        records = list(log.records(channel.topic))
+        assert len(decoded) == len(records) == len(raw[channel.topic]) > 0, channel.topic
+        for message, data in zip(decoded, raw[channel.topic], strict=True):
+            out = io.BytesIO()
+            message.serialize(out)
+            assert out.getvalue() == data, channel.topic
+            assert channel.decode(data) == tuple(_ros1_values(channel, message)), channel.topic
 
 
-def _rotate(q_xyzw: dict, v: Vec3) -> Vec3:
-    return matvec(quat_to_rot((q_xyzw["w"], q_xyzw["x"], q_xyzw["y"], q_xyzw["z"])), v)
+def _ros1_values(channel: schema.Channel, message: Any) -> Iterator[Any]:
+    """A decoded ROS 1 message's non-derived fields, in the project's shapes."""
+    for f in channel.inputs:
+        value = getattr(message, f.name)
+        match f.kind:
+            case schema.Kind.VEC3:
+                yield _vec(value)
+            case schema.Kind.QUAT:
+                yield _quat_wxyz(value)
+            case schema.Kind.MAT3:
+                yield _matrix(value)
+            case schema.Kind.BYTES:
+                yield bytes(value)
+            case _:
+                yield value
+
+
+def test_the_ros1msg_schemas_document_every_field() -> None:
+    for channel in schema.DATA_CHANNELS:
+        text = channel.schema_text
+        assert text.startswith(f"# {channel.description}\n")
+        for f in channel.fields:
+            line = next(x for x in text.splitlines() if x.split("  #")[0] == f"{f.kind.ros_type} {f.name}")
+            assert f.description in line and (not f.unit or f"[{f.unit}]" in line), line
+
+
+def test_the_view_schemas_are_foxgloves(flight: Flight) -> None:
+    """Foxglove's own protobuf schemas, as foxglove-sdk ships them: names, fields and enums as Foxglove publishes,
+    so its 3-D and Log panels treat these channels as their own."""
+    with open(flight.path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    stored = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
+    names = {schema.TF: "FrameTransform", schema.TF_STATIC: "FrameTransform", schema.VEHICLE_POSE: "PoseInFrame",
+             schema.REFERENCE_POSE: "PoseInFrame", schema.PLAN_PATH: "SceneUpdate", schema.LOG: "Log"}  # fmt: skip
+    for topic, name in names.items():
+        assert stored[topic].name == f"foxglove.{name}"
+        assert stored[topic].encoding == "protobuf"
+    messages = {}
+    for topic in names:
+        for file in FileDescriptorSet.FromString(stored[topic].data).file:
+            for m in file.message_type:
+                messages[f"{file.package}.{m.name}"] = m
+    fields = {name: [f.name for f in m.field] for name, m in messages.items()}
+    assert fields["foxglove.FrameTransform"] == ["timestamp", "parent_frame_id", "child_frame_id", "translation",
+                                                 "rotation"]  # fmt: skip
+    assert fields["foxglove.Quaternion"] == ["x", "y", "z", "w"]
+    assert fields["foxglove.PoseInFrame"] == ["timestamp", "frame_id", "pose"]
+    assert fields["foxglove.Pose"] == ["position", "orientation"]
+    assert fields["foxglove.Log"] == ["timestamp", "level", "message", "name", "file", "line"]
+    assert fields["foxglove.SceneUpdate"] == ["deletions", "entities"]
+    assert fields["foxglove.SceneEntity"][:5] == ["timestamp", "frame_id", "id", "lifetime", "frame_locked"]
+    assert "lines" in fields["foxglove.SceneEntity"]
+    assert fields["google.protobuf.Timestamp"] == ["seconds", "nanos"]
+    (level,) = messages["foxglove.Log"].enum_type
+    assert [(v.name, v.number) for v in level.value] == [("UNKNOWN", 0), ("DEBUG", 1), ("INFO", 2), ("WARNING", 3),
+                                                         ("ERROR", 4), ("FATAL", 5)]  # fmt: skip
+    (line_type,) = messages["foxglove.LinePrimitive"].enum_type
+    assert [v.name for v in line_type.value] == ["LINE_STRIP", "LINE_LOOP", "LINE_LIST"]
+    assert (views.UNKNOWN, views.DEBUG, views.INFO, views.WARNING, views.ERROR, views.FATAL) == (0, 1, 2, 3, 4, 5)
+
+
+def _rotate(q: Any, v: Vec3) -> Vec3:
+    return matvec(quat_to_rot((q.w, q.x, q.y, q.z)), v)
 
 
 def test_ned_hangs_under_an_enu_world_and_the_body_moves_in_ned(flight: Flight) -> None:
-    ((_, static),) = _mcap_messages(flight.path, schema.TF_STATIC)
-    assert (static["parent_frame_id"], static["child_frame_id"]) == ("world", "ned")
-    rotate = lambda v: _rotate(static["rotation"], v)  # noqa: E731
+    ((_, static),) = _decoded(flight.path, schema.TF_STATIC)
+    assert (static.parent_frame_id, static.child_frame_id) == ("world", "ned")
+    assert _vec(static.translation) == (0.0, 0.0, 0.0)
+    rotate = lambda v: _rotate(static.rotation, v)  # noqa: E731
     assert rotate((1.0, 0.0, 0.0)) == pytest.approx((0.0, 1.0, 0.0))  # north is ENU y
     assert rotate((0.0, 1.0, 0.0)) == pytest.approx((1.0, 0.0, 0.0))  # east is ENU x
     assert rotate((0.0, 0.0, 1.0)) == pytest.approx((0.0, 0.0, -1.0))  # down is -z
-    states = dict(_mcap_messages(flight.path, schema.STATE))
-    for t_ns, tf in _mcap_messages(flight.path, schema.TF):
+    states = dict(_decoded(flight.path, schema.STATE))
+    tfs = _decoded(flight.path, schema.TF)
+    assert len(tfs) > 5
+    for t_ns, tf in tfs:
         state = states[t_ns]
-        assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("ned", "body")
-        assert tf["timestamp"] == {"sec": t_ns // 10**9, "nsec": t_ns % 10**9}
-        assert tf["translation"] == state["x"]
-        assert _rotate(tf["rotation"], (1.0, 0.0, 0.0)) == pytest.approx(matvec(_matrix(state["R"]), (1, 0, 0)))
-
-
-def _matrix(flat: list[float]) -> Mat3:
-    return (tuple(flat[0:3]), tuple(flat[3:6]), tuple(flat[6:9]))  # type: ignore[return-value]
+        assert (tf.parent_frame_id, tf.child_frame_id) == ("ned", "body")
+        assert (tf.timestamp.seconds, tf.timestamp.nanos) == (t_ns // 10**9, t_ns % 10**9)
+        assert _vec(tf.translation) == _vec(state.x)
+        for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+            assert _rotate(tf.rotation, axis) == pytest.approx(matvec(_matrix(state.R), axis), abs=1e-12)
+    for t_ns, pose in _decoded(flight.path, schema.VEHICLE_POSE):
+        state = states[t_ns]
+        assert pose.frame_id == "ned" and (pose.timestamp.seconds, pose.timestamp.nanos) == divmod(t_ns, 10**9)
+        assert _vec(pose.pose.position) == _vec(state.x)
+        assert _rotate(pose.pose.orientation, (1.0, 0.0, 0.0)) == pytest.approx(matvec(_matrix(state.R), (1, 0, 0)))
+    references = dict(_decoded(flight.path, schema.REFERENCE_TRAJECTORY))
+    for t_ns, pose in _decoded(flight.path, schema.REFERENCE_POSE):
+        ref = references[t_ns]
+        assert _vec(pose.pose.position) == _vec(ref.x)
+        b1 = _vec(ref.b1)
+        heading = _rotate(pose.pose.orientation, (1.0, 0.0, 0.0))  # level, facing b1
+        assert heading == pytest.approx((b1[0], b1[1], 0.0), abs=1e-12)
 
 
 def test_planned_paths_accumulate_in_one_scene(flight: Flight) -> None:
-    updates = _mcap_messages(flight.path, schema.PLAN_PATH)
+    updates = _decoded(flight.path, schema.PLAN_PATH)
+    assert len(updates) == len(flight.paths) == 2
+    for n, (_, update) in enumerate(updates, start=1):
+        assert [e.id for e in update.entities] == list(flight.paths)[:n]  # every update carries all paths so far
     last = updates[-1][1]
-    assert [e["id"] for e in last["entities"]] == list(flight.paths)
-    for entity in last["entities"]:
-        assert entity["frame_id"] == "ned"
-        (line,) = entity["lines"]
-        assert [(p["x"], p["y"], p["z"]) for p in line["points"]] == flight.paths[entity["id"]]
+    for entity in last.entities:
+        assert entity.frame_id == "ned"
+        (line,) = entity.lines
+        assert line.type == 0  # LINE_STRIP
+        assert [(p.x, p.y, p.z) for p in line.points] == flight.paths[entity.id]
 
 
-# --- schemas ---------------------------------------------------------------------------------------------------------
-
-
-def _validate(sch: dict, value: object, where: str = "$") -> None:
-    """A JSON Schema check for the subset the log uses; objects with listed properties must not carry others."""
-    if "oneOf" in sch:
-        assert any(value == alt["const"] for alt in sch["oneOf"]), where
-        return
-    kind = sch["type"]
-    if kind == "object":
-        assert isinstance(value, dict), where
-        props = sch["properties"]
-        assert set(sch.get("required", ())) <= set(value), where
-        if props and not sch.get("additionalProperties"):
-            assert set(value) <= set(props), f"{where}: {set(value) - set(props)}"
-        for k, v in value.items():
-            if k in props:
-                _validate(props[k], v, f"{where}.{k}")
-    elif kind == "array":
-        assert isinstance(value, list), where
-        assert sch.get("minItems", 0) <= len(value) <= sch.get("maxItems", len(value)), where
-        for i, v in enumerate(value):
-            _validate(sch["items"], v, f"{where}[{i}]")
-    elif kind == "number":
-        assert isinstance(value, int | float) and not isinstance(value, bool), where
-    elif kind == "integer":
-        assert isinstance(value, int) and not isinstance(value, bool), where
-        assert sch.get("minimum", value) <= value <= sch.get("maximum", value), where
-    elif kind == "string":
-        assert isinstance(value, str), where
-        if sch.get("contentEncoding") == "base64":
-            base64.b64decode(value, validate=True)
-    elif kind == "boolean":
-        assert isinstance(value, bool), where
-    else:
-        raise AssertionError(f"{where}: unexpected schema type {kind!r}")
-
-
-def _foxglove_parsable(sch: dict, where: str) -> None:
-    """The rules of Foxglove's JSON Schema parser (mcap-support parseJsonSchema): objects list their properties,
-    each property has one supported type or is an enum of numeric consts, arrays hold scalars or objects."""
-    assert sch["type"] == "object" and isinstance(sch["properties"], dict), where
-    for name, prop in sch["properties"].items():
-        at = f"{where}.{name}"
-        if "oneOf" in prop:
-            assert all(isinstance(alt["const"], int) for alt in prop["oneOf"]), at
-            continue
-        assert prop["type"] in ("boolean", "string", "number", "integer", "object", "array"), at
-        if prop["type"] == "string":
-            assert prop.get("contentEncoding") in (None, "base64"), at
-        elif prop["type"] == "object":
-            _foxglove_parsable(prop, at)
-        elif prop["type"] == "array":
-            items = prop["items"]
-            assert items["type"] in ("boolean", "string", "number", "integer", "object"), at
-            if items["type"] == "object":
-                _foxglove_parsable(items, at)
-            assert "contentEncoding" not in items, at
-
-
-def test_every_message_validates_against_the_schema_stored_with_it(flight: Flight) -> None:
-    with open(flight.path, "rb") as f:
-        seen = set()
-        for sch, channel, message in make_reader(f).iter_messages():
-            assert sch is not None
-            _validate(json.loads(sch.data), json.loads(message.data), channel.topic)
-            seen.add(channel.topic)
-    assert seen == {spec.topic for spec in schema.CHANNELS}
-
-
-@pytest.mark.parametrize("spec", schema.CHANNELS, ids=lambda spec: spec.topic)
-def test_schemas_load_in_foxglove(spec: schema.ChannelSpec) -> None:
-    _foxglove_parsable(spec.schema, spec.schema_name)
-
-
-def _required(sch: dict, *path: str) -> list[str]:
-    for key in path:
-        sch = sch["properties"][key]
-        if sch["type"] == "array":
-            sch = sch["items"]
-    return sch["required"]
-
-
-def test_well_known_schemas_are_foxgloves() -> None:
-    """Names, fields and enums as Foxglove publishes them, so its panels treat these channels as their own."""
-    assert schema.FRAME_TRANSFORM["title"] == "foxglove.FrameTransform"
-    assert _required(schema.FRAME_TRANSFORM) == ["timestamp", "parent_frame_id", "child_frame_id", "translation",
-                                                 "rotation"]  # fmt: skip
-    assert _required(schema.FRAME_TRANSFORM, "rotation") == ["x", "y", "z", "w"]
-    assert schema.FRAME_TRANSFORM["properties"]["timestamp"]["properties"]["nsec"]["maximum"] == 999_999_999
-    assert schema.POSE_IN_FRAME["title"] == "foxglove.PoseInFrame"
-    assert _required(schema.POSE_IN_FRAME) == ["timestamp", "frame_id", "pose"]
-    assert _required(schema.POSE_IN_FRAME, "pose") == ["position", "orientation"]
-    assert schema.LOG_MESSAGE["title"] == "foxglove.Log"
-    assert _required(schema.LOG_MESSAGE) == ["timestamp", "level", "message", "name", "file", "line"]
-    levels = [(alt["title"], alt["const"]) for alt in schema.LOG_MESSAGE["properties"]["level"]["oneOf"]]
-    assert levels == [("UNKNOWN", 0), ("DEBUG", 1), ("INFO", 2), ("WARNING", 3), ("ERROR", 4), ("FATAL", 5)]
-    assert schema.SCENE_UPDATE["title"] == "foxglove.SceneUpdate"
-    assert _required(schema.SCENE_UPDATE) == ["deletions", "entities"]
-    assert _required(schema.SCENE_UPDATE, "entities") == ["timestamp", "frame_id", "id", "lifetime", "frame_locked",
-        "metadata", "arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"]  # fmt: skip
-    assert _required(schema.SCENE_UPDATE, "entities", "lines") == ["pose", "type", "thickness", "scale_invariant",
-        "points", "color", "colors", "indices"]  # fmt: skip
-    line_types = schema.SCENE_UPDATE["properties"]["entities"]["items"]["properties"]["lines"]["items"]
-    assert [alt["title"] for alt in line_types["properties"]["type"]["oneOf"]] == ["LINE_STRIP", "LINE_LOOP",
-                                                                                     "LINE_LIST"]  # fmt: skip
-
-
-# --- values JSON cannot hold, metadata, events ------------------------------------------------------------------------
-
-
-def test_non_finite_numbers_are_null_in_json_and_nan_when_read(tmp_path: Path) -> None:
-    path = tmp_path / "nan.mcap"
-    with Recorder(path, epoch_ns=0, clock=ManualClock()) as rec:
-        rec.state(RigidBodyState(1.0, (math.inf, 0.0, 0.0)))
-        bad = ControlOutput(math.nan, (0.0, 0.0, 0.0), ((math.nan,) * 3,) * 3, (0.0,) * 3, (0.0,) * 3, (0.0,) * 3,
-                         (0.0,) * 3, (0.0,) * 3, (0.0,) * 3, 0.0)  # type: ignore[arg-type]  # fmt: skip
-        rec.control(bad)
-    ((_, state),) = _mcap_messages(path, schema.STATE)
-    assert state["x"]["x"] is None
-    ((_, control),) = _mcap_messages(path, schema.CONTROL)
-    assert control["f"] is None and control["R_c"] == [None] * 9 and control["q_c"]["w"] is None
-    (c,) = open_log(path).records(schema.CONTROL)
-    assert math.isnan(c.f) and all(math.isnan(v) for row in c.R_c for v in row)
-    (s,) = open_log(path).records(schema.STATE)
-    assert math.isnan(s.state.x[0])  # JSON has no infinity either: any non-finite number reads back as NaN
+# --- metadata, events ------------------------------------------------------------------------------------------------
 
 
 def test_plan_settings_and_version_are_in_the_log(tmp_path: Path) -> None:
@@ -477,38 +594,54 @@ def test_plan_settings_and_version_are_in_the_log(tmp_path: Path) -> None:
         pass
     log = open_log(path)
     assert log.plan == "hover"
-    assert log.metadata["offboard"]["version"] == __version__
-    assert log.metadata["offboard"]["operator"] == "test"
+    info = log.metadata["offboard"]
+    assert info["version"] == __version__ and info["operator"] == "test"
+    assert info["frames"] == "world ENU (root) -> ned (static) -> body FRD"
+    assert info["foxglove_sdk"] and info["pymavlink"] and info["started_utc"]
     assert log.metadata["vehicle"] == {"mass": "1.0", "inertia": "[0.025, 0.025, 0.03]"}
     assert log.metadata["controller"] == {"k_x": "[4, 4, 6]"}
     assert log.attachments["hover.toml"].data == plan.read_bytes()
     assert log.attachments["hover.toml"].media_type == "application/toml"
     assert json.loads(log.attachments["vehicle.json"].data) == {"mass": 1.0, "inertia": [0.025, 0.025, 0.03]}
+    assert log.attachments["controller.json"].media_type == "application/json"
 
 
 def test_events_need_their_fields_and_show_in_the_log_panel(tmp_path: Path) -> None:
     path = tmp_path / "events.mcap"
-    with Recorder(path) as rec:
+    with Recorder(path, epoch_ns=0, clock=ManualClock()) as rec:
         with pytest.raises(ValueError, match="mode"):
             rec.event(EventKind.SEGMENT_START, "hover", name="hover")
         with pytest.raises(TypeError):
             rec.event("note", "unserialisable", value=object())
+        rec.event(EventKind.ARMED, "before any step")  # no vehicle time yet: null in JSON, NaN when read
+        rec.step(RigidBodyState(2.25))
         rec.event(EventKind.FAILSAFE, "offboard link lost", reason="link_lost")
         rec.event(EventKind.STATUSTEXT, "Preflight Fail: EKF", severity=2)
-        rec.event("note", "a free-form event", t=3.5, detail=1.5)
-    logged = [m for _, m in _mcap_messages(path, schema.LOG)]
-    assert [m["level"] for m in logged] == [4, 5, 2]
-    assert logged[0]["message"] == "failsafe: offboard link lost reason=link_lost"
-    note = [e for e in open_log(path).records(schema.EVENTS)][-1]
-    assert (note.kind, note.t, note.fields) == ("note", 3.5, {"detail": 1.5})
+        rec.event(EventKind.STATUSTEXT, "Takeoff detected", severity=6)
+        rec.event(EventKind.STATUSTEXT, "odd", severity=99)
+        rec.event("note", "a free-form event", t=3.5, detail=1.5, where=(1.0, math.nan))
+    logged = [m for _, m in _decoded(path, schema.LOG)]
+    assert [m.level for m in logged] == [2, 4, 5, 2, 0, 2]
+    assert {m.name for m in logged} == {"offboard"}
+    assert logged[1].message == "failsafe: offboard link lost reason=link_lost"
+    assert logged[0].message == "armed: before any step"
+    events = list(open_log(path).records(schema.EVENTS))
+    assert math.isnan(events[0].t) and events[1].t == 2.25
+    assert (events[1].kind, events[1].text, events[1].fields) == ("failsafe", "offboard link lost",
+                                                                  {"reason": "link_lost"})  # fmt: skip
+    note = events[-1]
+    assert (note.kind, note.t, note.fields) == ("note", 3.5, {"detail": 1.5, "where": [1.0, None]})
+    for _, body in _decoded(path, schema.EVENTS):  # the JSON carries what its JSON Schema requires
+        assert set(schema.EVENT_SCHEMA["required"]) <= set(body) <= set(schema.EVENT_SCHEMA["properties"])
 
 
 def test_attachments_can_be_added_during_the_flight(tmp_path: Path) -> None:
     path = tmp_path / "attach.mcap"
     with Recorder(path) as rec:
-        rec.state(RigidBodyState(1.0))
+        rec.step(RigidBodyState(1.0))
         rec.attach("params.txt", b"MPC_XY_P 0.95\n", "text/plain")
-    assert open_log(path).attachments["params.txt"].data == b"MPC_XY_P 0.95\n"
+    attachment = open_log(path).attachments["params.txt"]
+    assert (attachment.data, attachment.media_type) == (b"MPC_XY_P 0.95\n", "text/plain")
 
 
 # --- lifecycle -------------------------------------------------------------------------------------------------------
@@ -517,7 +650,7 @@ def test_attachments_can_be_added_during_the_flight(tmp_path: Path) -> None:
 def test_leaving_the_with_block_by_an_exception_still_finishes_the_file(tmp_path: Path) -> None:
     path = tmp_path / "raise.mcap"
     with pytest.raises(RuntimeError), Recorder(path) as rec:
-        rec.state(RigidBodyState(1.0))
+        rec.step(RigidBodyState(1.0))
         raise RuntimeError("controller blew up")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -526,11 +659,23 @@ def test_leaving_the_with_block_by_an_exception_still_finishes_the_file(tmp_path
 
 
 def test_recording_after_close_is_an_error_and_close_is_idempotent(tmp_path: Path) -> None:
-    rec = Recorder(tmp_path / "closed.mcap")
+    path = tmp_path / "closed.mcap"
+    rec = Recorder(path)
+    rec.step(RigidBodyState(1.0))
     rec.close()
     rec.close()
-    with pytest.raises(ValueError, match="closed"):
-        rec.state(RigidBodyState())
+    for record in (
+        lambda: rec.step(RigidBodyState()),
+        lambda: rec.mavlink_in(1.0, b"x"),
+        lambda: rec.mavlink_out(1.0, b"x"),
+        lambda: rec.event("note"),
+        lambda: rec.plan_path("hover", [(0.0, 0.0, 0.0)]),
+        lambda: rec.attach("a.txt", b""),
+        rec.flush,
+    ):
+        with pytest.raises(ValueError, match="closed"):
+            record()
+    assert [r.state.t for r in open_log(path).records(schema.STATE)] == [1.0]
 
 
 def test_flush_puts_everything_recorded_so_far_on_disk(tmp_path: Path) -> None:
@@ -540,71 +685,102 @@ def test_flush_puts_everything_recorded_so_far_on_disk(tmp_path: Path) -> None:
         partial = open_log(flight.path)
     assert not partial.complete
     assert [r.state for r in partial.records(schema.STATE)] == flight.states
+    assert [(e.kind, e.text, e.fields) for e in partial.records(schema.EVENTS)] == flight.events
+    assert partial.metadata["offboard"]["plan"] == "synthetic"
     rec.close()
     assert open_log(flight.path).complete
+
+
+def test_the_periodic_flush_runs_on_the_recorder_clock(tmp_path: Path) -> None:
+    """Without any flush() call, a step past ``flush_interval_s`` on the recorder's clock writes out what was
+    recorded; steps before it do not."""
+    clock = ManualClock(0.0)
+    path = tmp_path / "periodic.mcap"
+    rec = Recorder(path, clock=clock, flush_interval_s=1.0, fsync=False)
+    try:
+        for n in range(10):
+            clock.t = 0.05 * n
+            rec.step(RigidBodyState(float(n)))
+        assert _state_times(path) == []  # still in the open chunk
+        clock.t = 1.0
+        rec.step(RigidBodyState(10.0))
+        assert _state_times(path) == [float(n) for n in range(11)]
+    finally:
+        rec.close()
 
 
 def test_a_malformed_record_is_left_out_and_reported_at_close(tmp_path: Path) -> None:
     path = tmp_path / "malformed.mcap"
     rec = Recorder(path)
-    rec.state(RigidBodyState(1.0))
-    rec.state(RigidBodyState(1.5, x=(1.0, 2.0)))  # type: ignore[arg-type]  # a 2-vector: fails only when encoded
-    rec.state(RigidBodyState(2.0))
-    with pytest.warns(RuntimeWarning, match="1 record"):
+    rec.step(RigidBodyState(1.0))
+    rec.step(RigidBodyState(1.5, x=(1.0, 2.0)))  # type: ignore[arg-type]  # a 2-vector: fails only when encoded
+    rec.mavlink_in(1.6, None)  # type: ignore[arg-type]
+    rec.step(RigidBodyState(2.0))
+    with pytest.warns(RuntimeWarning, match=r"malformed\.mcap: 2 record\(s\) could not be encoded.*values to unpack"):
         rec.close()
-    assert [r.state.t for r in open_log(path).records(schema.STATE)] == [1.0, 2.0]
+    log = open_log(path)
+    assert [r.state.t for r in log.records(schema.STATE)] == [1.0, 2.0]
+    assert list(log.records(schema.MAVLINK_IN)) == []
 
 
 def test_a_log_that_cannot_be_created_is_one_line_naming_it(tmp_path: Path) -> None:
     target = tmp_path / "no-such-dir" / "flight.mcap"
     with pytest.raises(LogError) as err:
         Recorder(target)
-    assert str(err.value).startswith(str(target)) and "\n" not in str(err.value)
-    with pytest.raises(LogError, match=r"missing\.toml"):
+    assert str(err.value) == f"{target}: cannot create the flight log: No such file or directory"
+    with pytest.raises(LogError, match=r"missing\.toml: cannot attach the plan") as err:
         Recorder(tmp_path / "ok.mcap", plan_file=tmp_path / "missing.toml")
+    assert "\n" not in str(err.value)
 
 
 @pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
 def test_a_full_disk_at_open_is_one_line() -> None:
-    with pytest.raises(LogError, match=r"^/dev/full: cannot write the flight log: No space left on device$"):
+    with pytest.raises(LogError) as err:
         Recorder("/dev/full")
+    assert str(err.value).startswith("/dev/full: cannot write the flight log: ") and "\n" not in str(err.value)
 
 
-def test_a_write_failure_mid_flight_never_reaches_the_control_loop(tmp_path: Path, monkeypatch) -> None:
-    rec = Recorder(tmp_path / "failing.mcap")
-
-    def disk_full(fd: int) -> None:
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr("offboard.log.recorder.os.fsync", disk_full)
-    rec.state(RigidBodyState(1.0))
-    with pytest.raises(LogError, match="No space left on device"):
-        rec.flush()
-    rec.state(RigidBodyState(2.0))  # the flight goes on; the record goes nowhere
-    with pytest.raises(LogError, match=r"failing\.mcap: writing the flight log failed"):
-        rec.close()
+OPEN_FULL = r"""
+from offboard.log.recorder import Recorder
+from offboard.log.schema import LogError
+try:
+    Recorder("/dev/full")
+except LogError as exc:
+    print(exc)
+"""
 
 
-# --- the process ends: signals, kill -9, no close() -----------------------------------------------------------------
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_disk_at_open_says_so_and_nothing_else() -> None:
+    done = subprocess.run([sys.executable, "-c", OPEN_FULL], capture_output=True, text=True, timeout=60, check=True)
+    assert done.stdout == "/dev/full: cannot write the flight log: No space left on device\n"
+    assert done.stderr == ""
+
+
+# --- the process: a full disk, signals, kill -9, no close() ---------------------------------------------------------
 
 CHILD = r"""
-import signal, sys, time
+import resource, signal, sys
+from offboard.control.setpoint import AttitudeSetpoint
 from offboard.log.recorder import Recorder
+from offboard.log.schema import LogError
 from offboard.state import RigidBodyState
 
-how, path = sys.argv[1], sys.argv[2]
+how, path, interval = sys.argv[1], sys.argv[2], float(sys.argv[3])
 # Ctrl-C in a terminal raises KeyboardInterrupt; a program started from a background job (as CI may run the suite)
 # inherits SIGINT ignored, and would never see it.
 signal.signal(signal.SIGINT, signal.default_int_handler)
 if how == "sigterm":
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # what the runner does: SIGTERM ends the flight
-rec = Recorder(path, flush_interval_s=0.2)
+now = [0.0]
+rec = Recorder(path, clock=lambda: now[0], flush_interval_s=interval)
+setpoint = AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.5)
 n = 0
 
 def step():
     global n
-    rec.state(RigidBodyState(float(n)))
-    rec.setpoint(7, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5, 0.001)
+    now[0] = (n + 1) * 0.004  # 250 Hz on the recorder's clock
+    rec.step(RigidBodyState(float(n)), setpoint=setpoint, latency_s=0.001)
     n += 1
 
 if how == "batches":  # record 100 steps per line on stdin; never flush explicitly
@@ -615,29 +791,46 @@ if how == "batches":  # record 100 steps per line on stdin; never flush explicit
 elif how == "no-close":  # end the program with the recorder still open
     for _ in range(1000):
         step()
+elif how == "disk-full":  # the file may grow by little once open: every write past that fails (EFBIG)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, resource.RLIM_INFINITY))
+    for _ in range(5000):
+        step()  # must never raise
+        if n % 500 == 0:
+            rec.mavlink_in(now[0], b"\xfd" * 40)
+            rec.event("note", "still flying", n=n)
+            rec.plan_path("hover", [(0.0, 0.0, float(n))])
+            rec.attach(f"{n}.txt", b"x" * 1000)
+    print("steps", n, flush=True)
+    try:
+        rec.flush()
+    except LogError as exc:
+        print("flush:", exc, flush=True)
+    try:
+        rec.close()
+    except LogError as exc:
+        print("close:", exc, flush=True)
 else:
     with rec:
         for _ in range(500):
             step()
         rec.flush()
         print("flushed", flush=True)
-        next_flush = time.monotonic()
-        while True:  # flat out, flushing a few times a second as the runner does, which bounds the queue
+        while True:  # flat out, telling the parent how far it got now and then
             step()
-            if how != "flat-out" and time.monotonic() >= next_flush:
-                rec.flush()
-                next_flush = time.monotonic() + 0.25
+            if n % 2000 == 0:
+                print(n, flush=True)
 """
 
 
 @pytest.fixture
-def spawn() -> Iterator[Callable[[str, Path], subprocess.Popen[str]]]:
+def spawn() -> Iterator[Callable[..., subprocess.Popen[str]]]:
     """Starts the recording child program; kills each one by its PID when the test ends, passed or not."""
     started: list[subprocess.Popen[str]] = []
 
-    def start(how: str, path: Path) -> subprocess.Popen[str]:
+    def start(how: str, path: Path, flush_interval_s: float = 0.2) -> subprocess.Popen[str]:
         started.append(subprocess.Popen(
-            [sys.executable, "-c", CHILD, how, str(path)],
+            [sys.executable, "-c", CHILD, how, str(path), str(flush_interval_s)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -652,13 +845,6 @@ def spawn() -> Iterator[Callable[[str, Path], subprocess.Popen[str]]]:
         process.communicate()
 
 
-def _eventually(condition: Callable[[], bool], timeout_s: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, "condition not met in time"
-        time.sleep(0.02)
-
-
 def _state_times(path: Path) -> list[float]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", TruncatedLogWarning)
@@ -670,35 +856,59 @@ def _wait_flushed(child: subprocess.Popen[str]) -> None:
     assert child.stdout.readline().strip() == "flushed", child.stderr.read() if child.stderr else ""
 
 
+def test_a_write_failure_mid_flight_never_reaches_the_control_loop(tmp_path: Path, spawn) -> None:
+    """A real failed write: the child may not grow the file past 200 kB (RLIMIT_FSIZE, as a full disk would stop
+    it). Every recording call goes on without an exception; flush() and close() raise one LogError line naming the
+    file; what was written before is readable."""
+    path = tmp_path / "failing.mcap"
+    child = spawn("disk-full", path, 0.04)
+    out, err = child.communicate(timeout=60)
+    assert child.returncode == 0, err
+    lines = out.splitlines()
+    assert lines[0] == "steps 5000", out + err  # no call of the control loop raised
+    assert lines[1].startswith(f"flush: {path}: writing the flight log failed: "), out
+    assert lines[2].startswith(f"close: {path}: writing the flight log failed: "), out
+    assert len(lines) == 3 and "Traceback" not in err
+    assert path.stat().st_size <= 200_000
+    times = _state_times(path)
+    assert 0 < len(times) < 5000 and times == [float(i) for i in range(len(times))]
+
+
 def test_kill_9_while_writing_flat_out_leaves_a_readable_prefix(tmp_path: Path, spawn) -> None:
     path = tmp_path / "killed.mcap"
     child = spawn("flat-out", path)
     _wait_flushed(child)
-    size = path.stat().st_size
-    _eventually(lambda: path.stat().st_size > size + 50_000)  # more chunks written while it runs flat out
+    assert child.stdout is not None
+    while int(child.stdout.readline()) < 20_000:  # many more chunks written while it runs flat out
+        pass
     child.kill()
     child.wait()
     with pytest.warns(TruncatedLogWarning, match=r"recovered \d+ messages up to t=\d+\.\d s \(log was not closed"):
         log = open_log(path)
     times = [r.state.t for r in log.records(schema.STATE)]
-    assert len(times) > 500 and times == [float(i) for i in range(len(times))]
+    assert len(times) > 10_000 and times == [float(i) for i in range(len(times))]
     assert sum(1 for _ in log.records(schema.SETPOINT)) in (len(times) - 1, len(times))
 
 
 def test_the_periodic_flush_bounds_what_a_kill_9_loses(tmp_path: Path, spawn) -> None:
-    """Without any explicit flush, what was recorded reaches the file within the flush interval (0.2 s here, the
-    deadline is generous for a loaded machine), so kill -9 loses nothing that was recorded before it."""
+    """Without any explicit flush, a step that finds the flush interval passed on the recorder's clock (0.04 s: 10
+    steps here, far fewer than a chunk holds) writes out what was recorded, so a kill -9 loses at most the last
+    interval's steps."""
     path = tmp_path / "batches.mcap"
-    child = spawn("batches", path)
+    child = spawn("batches", path, 0.04)
     assert child.stdin is not None and child.stdout is not None
-    for _ in range(3):
+    for batch in range(1, 4):
         child.stdin.write("go\n")
         child.stdin.flush()
-        recorded = int(child.stdout.readline())
-        _eventually(lambda n=recorded: len(_state_times(path)) == n)
+        recorded = int(child.stdout.readline())  # the child now waits for the next line: the file holds still
+        assert recorded == 100 * batch
+        times = _state_times(path)
+        assert times == [float(i) for i in range(len(times))]
+        assert recorded - 10 <= len(times) <= recorded
     child.kill()
     child.wait()
-    assert _state_times(path) == [float(i) for i in range(300)]
+    times = _state_times(path)
+    assert 290 <= len(times) <= 300 and times == [float(i) for i in range(len(times))]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
@@ -707,13 +917,15 @@ def test_ctrl_c_and_sigterm_finish_the_file(tmp_path: Path, sig: signal.Signals,
     child = spawn("sigterm" if sig == signal.SIGTERM else "run", path)
     _wait_flushed(child)
     child.send_signal(sig)
-    child.communicate(timeout=30)
+    _, err = child.communicate(timeout=30)
+    assert child.returncode == (143 if sig == signal.SIGTERM else -signal.SIGINT), err  # Python re-raises SIGINT
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         log = open_log(path)
     assert log.complete
     times = [r.state.t for r in log.records(schema.STATE)]
     assert len(times) >= 500 and times == [float(i) for i in range(len(times))]
+    assert sum(1 for _ in log.records(schema.SETPOINT)) in (len(times) - 1, len(times))
 
 
 def test_a_program_that_ends_without_close_still_finishes_the_file(tmp_path: Path, spawn) -> None:
@@ -732,4 +944,7 @@ def test_view_decimation_keeps_the_data_channels_whole(tmp_path: Path) -> None:
     flight = fly_synthetic(tmp_path / "decimated.mcap", steps=50)[0]
     log = open_log(flight.path)
     assert log.channels[schema.STATE].message_count == 50
-    assert log.channels[schema.TF].message_count == pytest.approx(50 * STEP_S * 1e9 / VIEW_PERIOD_NS, abs=1)
+    expected = 50 * STEP_S * 1e9 / VIEW_PERIOD_NS
+    assert log.channels[schema.TF].message_count == pytest.approx(expected, abs=1)
+    assert log.channels[schema.VEHICLE_POSE].message_count == log.channels[schema.TF].message_count
+    assert log.channels[schema.REFERENCE_POSE].message_count == pytest.approx(expected, abs=1)

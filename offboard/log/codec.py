@@ -151,10 +151,18 @@ class Channel:
         return runs
 
     @staticmethod
-    def _flat(f: Field, expr: str) -> str:
+    def _flat(f: Field, body: list[str]) -> str:
+        """The field's values as arguments of the run's pack. A vector or matrix is unpacked into names first: a
+        wrong-sized one raises (ValueError) instead of shifting its neighbours when another is wrong the other way."""
+        if f.kind.size == 1:
+            return f"v_{f.name}"
         if f.kind is Kind.MAT3:
-            return f"*{expr}[0], *{expr}[1], *{expr}[2]"
-        return f"*{expr}" if f.kind.size > 1 else expr
+            rows = [[f"m_{f.name}_{i}{j}" for j in range(3)] for i in range(3)]
+            body.append(f"({'), ('.join(', '.join(row) for row in rows)}) = v_{f.name}")
+            return ", ".join(name for row in rows for name in row)
+        names = [f"m_{f.name}_{k}" for k in range(f.kind.size)]
+        body.append(f"{', '.join(names)} = v_{f.name}")
+        return ", ".join(names)
 
     def _compile_encoder(self) -> Callable[..., bytes]:
         # Generated once per channel (as dataclasses and namedtuple do): one struct.pack per run, no loop per field.
@@ -169,7 +177,7 @@ class Channel:
         for i, run in enumerate(self._runs()):
             if isinstance(run, list):
                 env[f"_s{i}"] = struct.Struct("<" + "".join(f.kind.fmt for f in run)).pack
-                parts.append(f"_s{i}({', '.join(self._flat(f, f'v_{f.name}') for f in run)})")
+                parts.append(f"_s{i}({', '.join(self._flat(f, body) for f in run)})")
             elif run.kind is Kind.STRING:
                 body.append(f"b_{run.name} = v_{run.name}.encode()")
                 parts += [f"_len(len(b_{run.name}))", f"b_{run.name}"]

@@ -28,6 +28,7 @@ import logging
 import math
 import os
 import platform
+import re
 import struct
 import threading
 import time
@@ -58,8 +59,30 @@ _VIEW_PERIOD_NS = 20_000_000  # the 3-D view channels at <= 50 Hz: smooth to the
 _MEDIA_TYPES = {".toml": "application/toml", ".plan": "application/json", ".json": "application/json"}
 # What encoding a malformed record raises (a wrong-sized tuple, a non-number): it is left out and counted.
 _MALFORMED = (struct.error, TypeError, ValueError, AttributeError, IndexError, ArithmeticError)
-# The SDK reports each failed write through Python logging as well; the recorder reports the first failure itself.
-logging.getLogger("foxglove").setLevel(logging.CRITICAL)
+
+
+class _SdkErrors(logging.Handler):
+    """The SDK says why a write failed (the OS's words) only through Python logging, once per failed call, while
+    its exception says "I/O error": this keeps the latest such line for the recorder's one-line error, and keeps
+    them all off the user's terminal."""
+
+    _OS_MESSAGE = re.compile(r'message: "([^"]+)"')
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.latest = ""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        found = self._OS_MESSAGE.search(record.getMessage())
+        if found:
+            self.latest = found.group(1)
+
+
+_SDK_ERRORS = _SdkErrors()
+for _name in ("foxglove", "foxglove_py"):
+    _logger = logging.getLogger(_name)
+    _logger.addHandler(_SDK_ERRORS)
+    _logger.propagate = False
 
 
 class SetpointLike(Protocol):
@@ -140,6 +163,8 @@ class Recorder:
             self._fd = os.open(self.path, os.O_RDONLY)  # for fsync: it syncs the file, whichever descriptor
         except OSError as exc:
             raise LogError(f"{self.path}: cannot create the flight log: {exc.strerror}") from None
+        _SDK_ERRORS.latest = ""
+        self._channels: list[foxglove.Channel] = []
         self._context = foxglove.Context()
         options = MCAPWriteOptions(chunk_size=_CHUNK_SIZE, compression=MCAPCompression.Zstd)
         try:
@@ -156,8 +181,9 @@ class Recorder:
             self._tf_static(static, t_ns)
             self._writer.flush()  # a log killed before its first flush still has its metadata and the static frame
         except RuntimeError as exc:
-            os.close(self._fd)
-            raise LogError(f"{self.path}: cannot write the flight log: {_reason(exc)}") from None
+            reason = _reason(exc, self.path)
+            self._abandon()
+            raise LogError(f"{self.path}: cannot write the flight log: {reason}") from None
 
         self._paths: dict[str, tuple[Vec3, ...]] = {}
         self._t = math.nan  # vehicle time of the latest step: the default time of an event
@@ -171,8 +197,6 @@ class Recorder:
         atexit.register(self.close)  # a program that ends without close() still gets a finished file
 
     def _open_channels(self) -> None:
-        self._channels: list[foxglove.Channel] = []
-
         def binary(channel: schema.Channel) -> Callable[..., None]:
             data = channel.schema_text.encode()
             fg_schema = foxglove.Schema(name=channel.schema_name, encoding=SCHEMA_ENCODING, data=data)
@@ -206,6 +230,14 @@ class Recorder:
             name=schema.EVENT_SCHEMA_NAME, encoding="jsonschema", data=json.dumps(schema.EVENT_SCHEMA).encode()
         )
         self._events = opened(schema.EVENTS, events, "json")
+
+    def _abandon(self) -> None:
+        """Let go of a writer that failed while opening, quietly: the error raised says why."""
+        with contextlib.suppress(RuntimeError):
+            self._writer.close()
+        for channel in self._channels:
+            channel.close()
+        os.close(self._fd)
 
     def _now_ns(self) -> int:
         return round(self._clock() * 1e9) + self._epoch_ns
@@ -404,7 +436,7 @@ class Recorder:
 
     def _raise_failure(self) -> None:
         if self._failure is not None:
-            raise LogError(f"{self.path}: writing the flight log failed: {_reason(self._failure)}")
+            raise LogError(f"{self.path}: writing the flight log failed: {_reason(self._failure, self.path)}")
 
     @staticmethod
     def _attachments(plan_file: str | os.PathLike[str] | None, settings: Mapping[str, object]):
@@ -442,9 +474,20 @@ def _discard(data: bytes, log_time: int) -> None:
     """Where messages go once writing has failed: the flight must not stop because its log cannot be written."""
 
 
-def _reason(exc: BaseException) -> str:
-    """The SDK's error without its prefixes ("FoxgloveError: MCAP error: ...")."""
-    return str(exc).rsplit(": ", 1)[-1] if isinstance(exc, RuntimeError) else str(exc)
+def _reason(exc: BaseException, path: Path) -> str:
+    """Why writing ``path`` failed, in the OS's words ("No space left on device"): those the SDK logged, else those
+    of one more byte written to the file (harmless: the reader ignores what follows the last whole record), else
+    the SDK's error without its prefixes ("FoxgloveError: MCAP error: ...")."""
+    if not isinstance(exc, RuntimeError):
+        return str(exc)
+    if _SDK_ERRORS.latest:
+        return _SDK_ERRORS.latest
+    try:
+        with open(path, "ab") as file:
+            file.write(b"\0")
+    except OSError as probe:
+        return probe.strerror or str(probe)
+    return str(exc).rsplit(": ", 1)[-1]
 
 
 def _hover_thrust(t: float, tracker: HoverThrustTracker) -> bytes:
