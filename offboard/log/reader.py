@@ -42,8 +42,8 @@ from offboard.log.schema import TYPED_TOPICS, Decoder, LogError, Record, decoder
 _MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEADER = struct.Struct("<BQ")
 _MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-# What a damaged or cut-off MCAP raises while being parsed (CRC mismatches are ValueErrors).
-_DAMAGED = (McapError, ValueError, struct.error, zstandard.ZstdError, EOFError)
+# What a damaged or cut-off MCAP raises while being parsed (CRC mismatches are ValueErrors, bad LZ4 RuntimeErrors).
+_DAMAGED = (McapError, ValueError, struct.error, zstandard.ZstdError, EOFError, RuntimeError)
 
 
 class TruncatedLogWarning(UserWarning):

@@ -166,7 +166,7 @@ class Recorder:
         _SDK_ERRORS.latest = ""
         self._channels: list[foxglove.Channel] = []
         self._context = foxglove.Context()
-        options = MCAPWriteOptions(chunk_size=_CHUNK_SIZE, compression=MCAPCompression.Zstd)
+        options = MCAPWriteOptions(chunk_size=_CHUNK_SIZE, compression=MCAPCompression.Lz4)
         try:
             self._writer = foxglove.open_mcap(
                 self.path, allow_overwrite=True, context=self._context, writer_options=options
