@@ -381,9 +381,9 @@ class Recorder:
                 self._fail(exc)
 
     def _join_sync(self) -> None:
-        if self._sync_thread is not None:
-            self._sync_thread.join()
-            self._sync_thread = None
+        thread, self._sync_thread = self._sync_thread, None
+        if thread is not None and thread.ident is not None:  # a Ctrl-C inside start() can leave it unstarted
+            thread.join()
 
     def close(self) -> None:
         """Finish the file (summary, indexes, footer). Idempotent; raises :class:`LogError` if writing failed."""
