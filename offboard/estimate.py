@@ -26,7 +26,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from offboard.geometry import Vec3
+from offboard.geometry import Vec3, rot_to_yaw
 from offboard.state import RigidBodyState
 
 
@@ -111,10 +111,6 @@ MAX_YAW_ACCEL = 20.0  # rad/s²: beyond any multirotor's yaw authority (SIH's qu
 _HEADING_TILT_MAX = math.radians(45.0)  # the heading of a steeper body is ill-conditioned (and flips pass through)
 
 
-def _heading(R) -> float:
-    return math.atan2(R[1][0], R[0][0])
-
-
 def heading_jump(previous: RigidBodyState, state: RigidBodyState) -> float | None:
     """The heading reset (rad, about NED z) if ``state``'s heading cannot have followed from ``previous``'s by
     turning, else None: the turn is the trapezoid of the yaw rate about the world's vertical, ``(R Omega)_z``, plus at
@@ -126,7 +122,7 @@ def heading_jump(previous: RigidBodyState, state: RigidBodyState) -> float | Non
         return None
     w0 = R0[2][0] * previous.Omega[0] + R0[2][1] * previous.Omega[1] + R0[2][2] * previous.Omega[2]
     w1 = R1[2][0] * state.Omega[0] + R1[2][1] * state.Omega[1] + R1[2][2] * state.Omega[2]
-    d = _heading(R1) - _heading(R0) - 0.5 * (w0 + w1) * dt
+    d = rot_to_yaw(R1) - rot_to_yaw(R0) - 0.5 * (w0 + w1) * dt
     d = math.atan2(math.sin(d), math.cos(d))
     if abs(d) <= HEADING_JUMP_FLOOR_RAD + 0.5 * MAX_YAW_ACCEL * dt * dt:
         return None

@@ -19,6 +19,9 @@ E3: Vec3 = (0.0, 0.0, 1.0)
 
 # Enough for a badly scaled input; an almost-orthonormal one converges in two or three.
 _POLAR_MAX_STEPS = 60
+# cos(pitch) at or below which the nose is taken as straight up or down, where roll and yaw turn about one axis:
+# dropping roll costs O(cos pitch), while atan2 of the O(cos pitch) entries costs O(1e-16 / cos pitch).
+_GIMBAL_LOCK = 1e-8
 
 
 def add(a: Vec3, b: Vec3) -> Vec3:
@@ -155,6 +158,60 @@ def rot_to_quat(R: Mat3) -> Quat:
     if q[0] < 0.0:
         n = -n
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def euler_to_rot(roll: float, pitch: float, yaw: float) -> Mat3:
+    """``Rz(yaw) Ry(pitch) Rx(roll)``: the rotation (body FRD -> world NED) of ZYX Tait-Bryan angles (rad), the
+    aerospace roll, pitch and yaw."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
+
+
+def rot_to_euler(R: Mat3) -> Vec3:
+    """ZYX Tait-Bryan angles ``(roll, pitch, yaw)`` (rad) of ``R`` (body FRD -> world NED), the inverse of
+    :func:`euler_to_rot`: pitch in [-pi/2, pi/2], roll and yaw in [-pi, pi], the angles a pilot reads.
+
+    With the nose straight up or down (gimbal lock) only yaw - roll (pitch up) or yaw + roll (down) is defined: roll
+    is 0 and yaw is :func:`rot_to_yaw`'s. NaN entries give NaN angles, not numbers.
+    """
+    cos_pitch = math.hypot(R[0][0], R[1][0])
+    # atan2 rather than asin(-R20): asin loses half the digits near +-90 degrees, where its slope is infinite.
+    pitch = math.atan2(-R[2][0], cos_pitch)
+    roll = math.atan2(R[2][1], R[2][2]) if not cos_pitch <= _GIMBAL_LOCK else 0.0
+    return (roll, pitch, rot_to_yaw(R))
+
+
+def rot_to_yaw(R: Mat3) -> float:
+    """The yaw (rad, about world NED z) of ``R`` (body FRD -> NED): the heading of the nose ``R e1`` in the
+    horizontal plane, or with the nose straight up or down that of the right wing ``R e2`` less 90 degrees."""
+    if not math.hypot(R[0][0], R[1][0]) <= _GIMBAL_LOCK:
+        return math.atan2(R[1][0], R[0][0])
+    return math.atan2(-R[0][1], R[1][1])
+
+
+def yaw_to_quat(yaw: float) -> Quat:
+    """The yaw-only attitude ``(w, x, y, z)``, level with its nose at ``yaw`` (rad) about world NED z."""
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+def quat_angle(a: Quat, b: Quat) -> float:
+    """The rotation angle (rad, 0..pi) between two attitudes given as unit quaternions; exactly 0 for equal ones.
+
+    ``2 atan2(|v|, |w|)`` of ``conj(a) b``, which stays accurate near zero where ``acos`` of the dot product cannot.
+    """
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    w = aw * bw + ax * bx + ay * by + az * bz
+    vx = aw * bx - bw * ax - (ay * bz - az * by)
+    vy = aw * by - bw * ay - (az * bx - ax * bz)
+    vz = aw * bz - bw * az - (ax * by - ay * bx)
+    return 2.0 * math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), abs(w))
 
 
 def orthonormalize(R: Mat3) -> Mat3:

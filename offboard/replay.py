@@ -25,7 +25,7 @@ from typing import Any
 from offboard.control.lee import Gains
 from offboard.control.setpoint import AttitudeSetpoint, RateSetpoint
 from offboard.errors import OffboardError
-from offboard.geometry import ZERO3, Mat3, Quat, Vec3, rot_to_quat
+from offboard.geometry import ZERO3, Mat3, Vec3, quat_angle, rot_to_quat
 from offboard.link.url import LinkUrl
 from offboard.log.reader import Attachment
 from offboard.log.schema import (
@@ -188,20 +188,6 @@ def with_gains(plan: Plan, gains: Mapping[str, Vec3]) -> Plan:
 
 
 # --- re-run ---------------------------------------------------------------------------------------------------------
-
-
-def quat_angle(a: Quat, b: Quat) -> float:
-    """The rotation angle (rad, 0..pi) between two attitudes given as unit quaternions; exactly 0 for equal ones.
-
-    ``2 atan2(|v|, |w|)`` of ``conj(a) b``, which stays accurate near zero where ``acos`` of the dot product cannot.
-    """
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    w = aw * bw + ax * bx + ay * by + az * bz
-    vx = aw * bx - bw * ax - (ay * bz - az * by)
-    vy = aw * by - bw * ay - (az * bx - ax * bz)
-    vz = aw * bz - bw * az - (ax * by - ay * bx)
-    return 2.0 * math.atan2(math.sqrt(vx * vx + vy * vy + vz * vz), abs(w))
 
 
 def _rot_angle(a: Mat3, b: Mat3) -> float:
@@ -380,7 +366,6 @@ __all__ = [
     "flight_origin",
     "flight_output",
     "parse_gain",
-    "quat_angle",
     "recorded_flight",
     "recorded_plan",
     "replay_plan",

@@ -42,7 +42,7 @@ from offboard.control.setpoint import AttitudeSetpoint
 from offboard.errors import OffboardError
 from offboard.estimate import PositionSample, SettleCriteria, unsettled
 from offboard.failsafe import StepContext, Watches, check_step
-from offboard.geometry import Vec3, norm
+from offboard.geometry import Vec3, norm, rot_to_yaw, yaw_to_quat
 from offboard.link.commands import CommandTimeout
 from offboard.link.queue import DropOldestQueue
 from offboard.link.telemetry import ControlSample
@@ -50,7 +50,6 @@ from offboard.link.transport import LinkError, MavlinkLink
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind
 from offboard.pipeline import ControlPipeline, Step
-from offboard.plan.build import yaw_of_attitude
 from offboard.plan.model import LandRef, Output, Plan
 from offboard.plan.sequencer import plan_origin
 from offboard.state import RigidBodyState
@@ -466,8 +465,7 @@ class Flight:
         if not self._positions or self._positions[-1].t < sample.position_t:
             self._positions.append(PositionSample(sample.position_t, state.x, state.v))
             self._settle_check.set()
-        yaw = yaw_of_attitude(state.R)
-        q = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        q = yaw_to_quat(rot_to_yaw(state.R))
         setpoint = AttitudeSetpoint(q, 0.0)
         sent = self.vehicle.send_attitude_target(_ms(state.t), q, (0.0, 0.0, 0.0), 0.0, setpoint.TYPE_MASK)
         self.recorder.step(state, setpoint=setpoint, latency_s=sent - sample.rx_time)

@@ -294,6 +294,116 @@ def test_positive_roll_and_pitch_follow_frd_conventions():
     assert g.matvec(pitch, (1.0, 0.0, 0.0))[2] == pytest.approx(-0.5)  # nose up (NED z is down)
 
 
+# --- Euler angles and yaw: numpy's elementary rotations are the oracle ---------------------------------------------
+
+
+def np_rx(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def np_ry(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def np_rz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def np_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    return np_rz(yaw) @ np_ry(pitch) @ np_rx(roll)
+
+
+def M(a: np.ndarray) -> g.Mat3:
+    return tuple(tuple(float(v) for v in row) for row in a)  # type: ignore[return-value]
+
+
+half_open = st.floats(-math.pi + 1e-6, math.pi, allow_nan=False)
+inner_pitch = st.floats(-math.pi / 2 + 1e-3, math.pi / 2 - 1e-3, allow_nan=False)
+
+
+@relaxed
+@given(half_open, st.floats(-math.pi, math.pi), half_open)
+def test_euler_to_rot_is_yaw_then_pitch_then_roll(roll, pitch, yaw):
+    assert close(g.euler_to_rot(roll, pitch, yaw), np_euler(roll, pitch, yaw), 1e-15)
+
+
+@relaxed
+@given(half_open, inner_pitch, half_open)
+def test_rot_to_euler_recovers_the_angles(roll, pitch, yaw):
+    got = g.rot_to_euler(M(np_euler(roll, pitch, yaw)))
+    wrapped = [math.remainder(a - b, 2.0 * math.pi) for a, b in zip(got, (roll, pitch, yaw), strict=True)]
+    assert close(wrapped, (0.0, 0.0, 0.0), 1e-9)
+
+
+@relaxed
+@given(rotations())
+def test_rot_to_euler_inverts_euler_to_rot_on_any_rotation(R):
+    roll, pitch, yaw = g.rot_to_euler(R)
+    assert -math.pi / 2 <= pitch <= math.pi / 2 and abs(roll) <= math.pi and abs(yaw) <= math.pi
+    assert close(np_euler(roll, pitch, yaw), R, 1e-7)  # at worst 1e-8 from the gimbal-lock threshold
+
+
+@pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2])
+@pytest.mark.parametrize(("roll", "yaw"), [(0.0, 0.0), (0.4, 1.1), (-2.0, 2.9), (3.0, -0.3)])
+def test_gimbal_lock_puts_the_turn_in_yaw(pitch, roll, yaw):
+    R = M(np_euler(roll, pitch, yaw))
+    got_roll, got_pitch, got_yaw = g.rot_to_euler(R)
+    assert got_roll == 0.0 and got_pitch == pytest.approx(pitch, abs=1e-12)
+    # Pitch up only yaw - roll is defined, pitch down only yaw + roll; the angles give the same rotation.
+    turn = yaw - roll if pitch > 0 else yaw + roll
+    assert math.remainder(got_yaw - turn, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    assert close(np_euler(got_roll, got_pitch, got_yaw), R, 1e-12)
+
+
+@pytest.mark.parametrize("eps", [1e-5, 1e-7, 1e-8, 1e-9, 1e-12])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_rot_to_euler_near_gimbal_lock_still_gives_the_rotation(eps, sign):
+    R = M(np_euler(0.3, sign * (math.pi / 2 - eps), -1.2))
+    assert close(np_euler(*g.rot_to_euler(R)), R, 3e-8)
+
+
+def test_rot_to_euler_takes_rounding_past_vertical_and_keeps_nan():
+    R = M(np_ry(math.pi / 2) * (1.0 + 1e-15))  # |R20| just above 1, which asin would refuse
+    assert g.rot_to_euler(R)[1] == pytest.approx(math.pi / 2)
+    nan = ((math.nan,) * 3,) * 3
+    assert all(math.isnan(a) for a in g.rot_to_euler(nan))  # type: ignore[arg-type]
+
+
+@relaxed
+@given(rotations())
+def test_rot_to_yaw_is_the_heading_of_the_nose(R):
+    nose = A(R) @ np.array([1.0, 0.0, 0.0])
+    if math.hypot(nose[0], nose[1]) > 1e-3:
+        assert math.remainder(g.rot_to_yaw(R) - math.atan2(nose[1], nose[0]), 2.0 * math.pi) == pytest.approx(
+            0.0, abs=1e-9
+        )
+
+
+@pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2])
+def test_rot_to_yaw_of_a_vertical_nose_is_the_right_wing_less_90_degrees(pitch):
+    R = np_euler(0.0, pitch, 0.8)
+    wing = R @ np.array([0.0, 1.0, 0.0])
+    assert g.rot_to_yaw(M(R)) == pytest.approx(math.atan2(wing[1], wing[0]) - math.pi / 2, abs=1e-12)
+
+
+@relaxed
+@given(half_open, st.tuples(finite, finite, finite))
+def test_yaw_to_quat_turns_vectors_about_down(yaw, v):
+    q = np.array(g.yaw_to_quat(yaw))
+    assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-15) and q[0] >= 0.0
+    assert close(np_qrotate(q, np.array(v)), np_rz(yaw) @ np.array(v), 1e-12)
+
+
+def test_a_level_yaw_goes_round_through_every_helper():
+    for yaw in np.linspace(-math.pi + 0.01, math.pi, 13):
+        R = g.quat_to_rot(g.yaw_to_quat(yaw))
+        assert g.rot_to_yaw(R) == pytest.approx(yaw, abs=1e-12)
+        assert close(g.rot_to_euler(R), (0.0, 0.0, yaw), 1e-12)
+
+
 def test_zero_quaternion_is_rejected():
     with pytest.raises(ValueError, match="zero norm"):
         g.quat_to_rot((0.0, 0.0, 0.0, 0.0))

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.cli import main
 from offboard.control.setpoint import AttitudeSetpoint
-from offboard.geometry import IDENTITY
+from offboard.geometry import IDENTITY, quat_angle
 from offboard.link.url import parse_url
 from offboard.log.reader import Attachment, open_log
 from offboard.log.recorder import Recorder
@@ -47,7 +47,6 @@ from offboard.replay import (
     flight_origin,
     flight_output,
     parse_gain,
-    quat_angle,
     recorded_flight,
     recorded_plan,
     replay_plan,

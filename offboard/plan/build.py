@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from offboard.geometry import Mat3, Vec3, add, matmul, norm, scale, so3_exp, sub
+from offboard.geometry import Vec3, add, euler_to_rot, norm, rot_to_yaw, scale, sub
 from offboard.plan.joins import EaseIn, Stop, ease_time_for
 from offboard.plan.model import (
     DEFAULT_SETTLE_TIMEOUT,
@@ -103,18 +103,6 @@ class BuiltSegment:
         return self.reference.sample(segment_time)
 
 
-def yaw_of_attitude(R: Mat3) -> float:
-    """The heading of the nose R e1 in the horizontal plane (from R e2 when the nose points straight up or down)."""
-    if math.hypot(R[0][0], R[1][0]) > 1e-6:
-        return math.atan2(R[1][0], R[0][0])
-    return math.atan2(-R[0][1], R[1][1])
-
-
-def euler_zyx(roll: float, pitch: float, yaw: float) -> Mat3:
-    """``Rz(yaw) Ry(pitch) Rx(roll)``: the aerospace roll, pitch, yaw (body FRD -> NED)."""
-    return matmul(so3_exp((0.0, 0.0, yaw)), matmul(so3_exp((0.0, pitch, 0.0)), so3_exp((roll, 0.0, 0.0))))
-
-
 def join_time(mismatch_x: float, mismatch_v: float, mismatch_yaw: float, accel: float, speed: float) -> float:
     """The shortest blend time that takes out a position mismatch (m), a velocity mismatch (m/s) and a yaw mismatch
     (rad) with at most ``accel`` m/s² and ``speed`` m/s of correction, and a yaw rate of at most JOIN_YAW_RATE.
@@ -155,7 +143,7 @@ def build_hold(plan: Plan, start: RigidBodyState, start_accel: Vec3 = (0.0, 0.0,
     try:
         return _build(plan, hold, index, start, (0.0, 0.0, 0.0), start_accel)
     except ValueError:
-        ref = FixedYaw(Hover(start.x), yaw_of_attitude(start.R))
+        ref = FixedYaw(Hover(start.x), rot_to_yaw(start.R))
         return BuiltSegment(index, hold, start, "position", ref, 0.0, ref.sample(0.0), math.inf, plan.controller.output)
 
 
@@ -187,11 +175,11 @@ def _build(
             hands_over=hands_over,
         )
 
-    yaw0 = yaw_of_attitude(start.R)
+    yaw0 = rot_to_yaw(start.R)
     if isinstance(ref, FlipRef):
         return built(Flip(start.R, ref.axis, ref.angle, ref.duration, ref.shape), ref.duration, thrust=segment.thrust)
     if isinstance(ref, AttitudeHoldRef):
-        R = euler_zyx(ref.roll, ref.pitch, yaw0 if ref.yaw is None else ref.yaw)
+        R = euler_to_rot(ref.roll, ref.pitch, yaw0 if ref.yaw is None else ref.yaw)
         return built(AttitudeHold(R), 0.0, thrust=segment.thrust)
     if isinstance(ref, LandRef) and ref.method == "auto":
         return built(Hover(start.x), 0.0, hands_over=True)
@@ -292,7 +280,5 @@ __all__ = [
     "BuiltSegment",
     "build_hold",
     "build_segment",
-    "euler_zyx",
     "join_time",
-    "yaw_of_attitude",
 ]

@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from offboard.geometry import ZERO3, Vec3, add, matmul, matvec, norm, psi, sub
+from offboard.geometry import ZERO3, Vec3, add, euler_to_rot, matmul, matvec, norm, psi, sub
 from offboard.plan.build import BuiltSegment, build_hold, build_segment
 from offboard.plan.model import ControlMode, Output, Plan
 from offboard.reference import AttitudePoint, TrajectoryPoint
@@ -208,8 +208,7 @@ def _shifted(ref: TrajectoryPoint | AttitudePoint, delta: Vec3, heading: float) 
     """``ref`` moved by ``delta`` and turned by ``heading`` about NED z (positions are not turned: PX4 turns only
     its yaw setpoint on a heading reset)."""
     if heading:
-        c, s = math.cos(heading), math.sin(heading)
-        Rz = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+        Rz = euler_to_rot(0.0, 0.0, heading)
         if isinstance(ref, AttitudePoint):
             return dataclasses.replace(ref, R=matmul(Rz, ref.R))
         ref = dataclasses.replace(
