@@ -163,7 +163,7 @@ class Flight:
     # -- the sequence ---------------------------------------------------------------------------------------------
 
     async def run(self) -> FlightResult:
-        samples = self.vehicle.samples()
+        samples = self.vehicle.telemetry.samples()
         loop_task = asyncio.create_task(self._control_loop(samples), name="offboard control loop")
         watch_task = asyncio.create_task(self._watch_vehicle(), name="offboard vehicle events")
         try:
@@ -183,23 +183,23 @@ class Flight:
         v = self.vehicle
         deadline = asyncio.get_running_loop().time() + self.options.armable_timeout_s
         self.progress("waiting for the vehicle to be healthy and armable")
-        await v.wait_armable(self.options.armable_timeout_s)
-        streams = await v.request_telemetry()
+        await v.telemetry.wait_armable(self.options.armable_timeout_s)
+        streams = await v.commands.request_telemetry()
         for s in streams:
             if s.result != "ACCEPTED":
                 self.progress(f"autopilot answered {s.result} to {s.message} at {s.rate_hz:g} Hz")
         if not await self._until(self._wait_settled(deadline)):
             return await self._finish()
         # the EKF's origin, for the ground truth's frame (offboard.log.truth); valid once the estimate has settled
-        await self._until(v.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
+        await self._until(v.commands.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
         self._ready = True
         await self._until(self._prestream_done.wait())
         if self._outcome.done():
             return await self._finish()
         self.progress("switching to OFFBOARD and arming")
-        await self._until(v.set_mode("OFFBOARD"))
+        await self._until(v.commands.set_mode("OFFBOARD"))
         if not self._outcome.done():
-            await self._until(v.arm())
+            await self._until(v.commands.arm())
         if not self._outcome.done():
             self._expect("OFFBOARD")
             self.phase = "flying"
@@ -250,16 +250,16 @@ class Flight:
         if kind is Ending.LAND:
             self.progress("plan done: landing with AUTO.LAND")
             self._expect("AUTO.LAND")
-            await v.land()
+            await v.commands.land()
             return await self._landed()
         self._expect(None)
         if kind is Ending.DONE:
-            if not v.armed:
+            if not v.telemetry.armed:
                 return self._completed(f"{reason}: landed and disarmed")
-            if v.extended_sys_state is not None and v.extended_sys_state.landed == "ON_GROUND":
+            if v.telemetry.extended_sys_state is not None and v.telemetry.extended_sys_state.landed == "ON_GROUND":
                 self.progress("plan done: on the ground, disarming")
                 with contextlib.suppress(CommandRefused):
-                    await v.disarm()
+                    await v.commands.disarm()
                 return await self._landed()
             if isinstance(self.plan.segments[-1].reference, LandRef):
                 # The controlled descent has reached the ground by the estimate, but PX4's land detector has not
@@ -267,16 +267,16 @@ class Flight:
                 # its thrust ramp-down and disarm, rather than a Hold on (or just above) the ground.
                 self.progress("plan done: not yet on the ground for the autopilot, finishing with AUTO.LAND")
                 self._expect("AUTO.LAND")
-                await v.land()
+                await v.commands.land()
                 return await self._landed()
-            await v.hold()
+            await v.commands.hold()
             return self._completed("plan done: vehicle holding position")
         self.recorder.event(EventKind.PLAN_ABORTED, reason, reason=reason)
         await self._make_safe()
         return FlightResult(False, reason, tuple(self.failsafes))
 
     async def _landed(self) -> FlightResult:
-        if await self._until(self.vehicle.wait_disarmed(LAND_TIMEOUT_S), self._interrupted):
+        if await self._until(self.vehicle.telemetry.wait_disarmed(LAND_TIMEOUT_S), self._interrupted):
             return self._completed("landed and disarmed")
         if self.taken_over is not None:
             self.recorder.event(EventKind.PLAN_ABORTED, self.taken_over, reason=self.taken_over)
@@ -294,13 +294,13 @@ class Flight:
         someone else has taken it."""
         self.phase = "passive"
         self._expect(None)
-        if not self.vehicle.armed or self.taken_over is not None:
+        if not self.vehicle.telemetry.armed or self.taken_over is not None:
             return
         with contextlib.suppress(CommandRefused, CommandTimeout, LinkError):
             if self._interrupts >= 2:
-                await self.vehicle.land()
+                await self.vehicle.commands.land()
             else:
-                await self.vehicle.hold()
+                await self.vehicle.commands.hold()
 
     # -- outside events -------------------------------------------------------------------------------------------
 
@@ -324,7 +324,7 @@ class Flight:
 
     async def _land_now(self) -> None:
         with contextlib.suppress(CommandRefused, CommandTimeout, LinkError):
-            await self.vehicle.land()
+            await self.vehicle.commands.land()
 
     def _end(self, kind: Ending, reason: str) -> None:
         if not self._outcome.done():
@@ -341,7 +341,7 @@ class Flight:
 
     async def _watch_vehicle(self) -> None:
         """Mode, arming and STATUSTEXT into the log; a lost link ends the flight."""
-        texts = self.vehicle.status_texts()
+        texts = self.vehicle.telemetry.status_texts()
         link = self.vehicle.link
         unsubscribe = link.on_connection_change(self._on_connection)
         try:
@@ -365,16 +365,16 @@ class Flight:
     def _note_vehicle_state(self, t: float) -> None:
         """Mode and arming changes into the log, at the vehicle time ``t`` of the sample that found them."""
         v = self.vehicle
-        if v.mode != self._last_mode and v.mode is not None:
-            self._last_mode = v.mode
-            self.recorder.event(EventKind.MODE, v.mode, t=t, mode=v.mode)
-        if v.heartbeat is not None and v.armed != self._last_armed:
-            self._last_armed = v.armed
-            self.recorder.event(EventKind.ARMED if v.armed else EventKind.DISARMED, t=t)
+        if v.telemetry.mode != self._last_mode and v.telemetry.mode is not None:
+            self._last_mode = v.telemetry.mode
+            self.recorder.event(EventKind.MODE, v.telemetry.mode, t=t, mode=v.telemetry.mode)
+        if v.telemetry.heartbeat is not None and v.telemetry.armed != self._last_armed:
+            self._last_armed = v.telemetry.armed
+            self.recorder.event(EventKind.ARMED if v.telemetry.armed else EventKind.DISARMED, t=t)
         self._check_take_over()
 
     def _check_take_over(self) -> None:
-        hb, expected = self.vehicle.heartbeat, self._expected_mode
+        hb, expected = self.vehicle.telemetry.heartbeat, self._expected_mode
         if expected is None or hb is None or self.taken_over is not None:
             return
         self._seen_expected |= hb.mode == expected
@@ -392,7 +392,7 @@ class Flight:
 
     def _descent_landed(self) -> bool:
         """The plan is in its final descent (a land segment flown by the app) and the autopilot says on ground."""
-        pipeline, ess = self.pipeline, self.vehicle.extended_sys_state
+        pipeline, ess = self.pipeline, self.vehicle.telemetry.extended_sys_state
         active = pipeline.sequencer.active if pipeline is not None else None
         return (
             active is not None
@@ -409,7 +409,7 @@ class Flight:
         self.taken_over = line
         link = self.vehicle.link
         since = link.now() - _TAKE_OVER_TEXTS_S
-        recent = [t.text for t in self.vehicle.status_log if t.rx_time >= since]
+        recent = [t.text for t in self.vehicle.telemetry.status_log if t.rx_time >= since]
         commands = [
             f"{c.message} from system {c.system} component {c.component} through {f.url}"
             for f in link.forwards
@@ -467,7 +467,7 @@ class Flight:
             self._settle_check.set()
         q = yaw_to_quat(rot_to_yaw(state.R))
         setpoint = AttitudeSetpoint(q, 0.0)
-        sent = self.vehicle.send_attitude_target(_ms(state.t), q, (0.0, 0.0, 0.0), 0.0, setpoint.TYPE_MASK)
+        sent = self.vehicle.setpoints.send_attitude_target(_ms(state.t), q, (0.0, 0.0, 0.0), 0.0, setpoint.TYPE_MASK)
         self.recorder.step(state, setpoint=setpoint, latency_s=sent - sample.rx_time)
         if not self._ready:
             return
@@ -521,7 +521,7 @@ class Flight:
         sp = step.setpoint
         q = getattr(sp, "q", (1.0, 0.0, 0.0, 0.0))
         rates = getattr(sp, "rates", (0.0, 0.0, 0.0))
-        sent = self.vehicle.send_attitude_target(_ms(state.t), q, rates, sp.thrust, sp.TYPE_MASK)
+        sent = self.vehicle.setpoints.send_attitude_target(_ms(state.t), q, rates, sp.thrust, sp.TYPE_MASK)
         self.recorder.step(
             state,
             setpoint=sp,
@@ -541,7 +541,7 @@ class Flight:
             self._end(Ending(seq.action), seq.why or seq.name)
 
     def _check(self, step: Step, state: RigidBodyState) -> str | None:
-        pipeline, ess = self.pipeline, self.vehicle.extended_sys_state
+        pipeline, ess = self.pipeline, self.vehicle.telemetry.extended_sys_state
         assert pipeline is not None
         ctx = StepContext(
             origin=pipeline.sequencer.origin,

@@ -21,6 +21,7 @@ from fake_autopilot import FakeAutopilot
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
+from vehicle_waits import wait_heartbeat
 
 from offboard.link.framing import split_frames, x25_crc
 from offboard.link.transport import MavlinkLink
@@ -59,7 +60,7 @@ class Live:
     def __init__(self, link: MavlinkLink, vehicle: Vehicle, sink: socket.socket) -> None:
         self.link, self.vehicle, self.sink = link, vehicle, sink
         self.address = sink.getsockname()
-        self.samples = vehicle.samples(maxsize=1_000_000)
+        self.samples = vehicle.telemetry.samples(maxsize=1_000_000)
 
     def feed(self, data: bytes) -> None:
         self.link.handle_datagram(data, self.address)
@@ -70,14 +71,14 @@ class Live:
         return (
             link.autopilot,
             link.peer_address,
-            v.heartbeat,
-            v.attitude,
-            v.position,
-            v.sample,
-            v.sys_status,
-            v.extended_sys_state,
-            v.home,
-            tuple(v.status_log),
+            v.telemetry.heartbeat,
+            v.telemetry.attitude,
+            v.telemetry.position,
+            v.telemetry.sample,
+            v.telemetry.sys_status,
+            v.telemetry.extended_sys_state,
+            v.telemetry.home,
+            tuple(v.telemetry.status_log),
         )
 
 
@@ -275,14 +276,14 @@ async def test_random_field_values_never_raise_nor_make_a_non_finite_sample(mess
     live = await _live()
     try:
         for msg in messages:
-            before = live.vehicle.attitude
+            before = live.vehicle.telemetry.attitude
             live.feed(_pack(msg))
             if msg.get_type() == "ATTITUDE_QUATERNION":
                 q = (msg.q1, msg.q2, msg.q3, msg.q4)
                 unusable = not all(math.isfinite(x) for x in (*q, msg.rollspeed, msg.pitchspeed, msg.yawspeed))
                 unusable = unusable or abs(sum(x * x for x in q) - 1.0) > 0.1
                 if unusable:
-                    assert live.vehicle.attitude == before
+                    assert live.vehicle.telemetry.attitude == before
         _assert_finite_samples(live)
     finally:
         await _close(live)
@@ -293,7 +294,7 @@ async def test_an_endless_status_text_is_cut_after_eight_chunks():
     try:
         for i in range(20):
             live.feed(_pack(mavlink.MAVLink_statustext_message(6, (b"%02d" % i) * 25, 7, i)))
-        texts = [s.text for s in live.vehicle.status_log]
+        texts = [s.text for s in live.vehicle.telemetry.status_log]
         assert texts == ["".join(f"{i:02d}" * 25 for i in range(8)), "".join(f"{i:02d}" * 25 for i in range(8, 16))]
     finally:
         await _close(live)
@@ -348,7 +349,7 @@ async def test_a_flood_of_fuzzed_datagrams_loses_no_genuine_telemetry_and_the_ap
     attacker.bind(("127.0.0.1", 0))
     link = await MavlinkLink("udpin://127.0.0.1:0", on_frame=on_frame).start()
     vehicle = Vehicle(link)
-    samples = vehicle.samples(maxsize=100_000)
+    samples = vehicle.telemetry.samples(maxsize=100_000)
     fake.responder = lambda cmd: mavlink.MAV_RESULT_ACCEPTED
     rng = random.Random(7)
     genuine = [_pack(m) for m in REAL_MESSAGES]
@@ -385,9 +386,9 @@ async def test_a_flood_of_fuzzed_datagrams_loses_no_genuine_telemetry_and_the_ap
         got = [samples.get_nowait() for _ in range(ticks)]
         assert samples.get_nowait() is None
         assert [s.state.x[0] for s in got if s is not None] == pytest.approx([k * 1e-3 for k in range(1, ticks + 1)])
-        assert vehicle.mode == "AUTO.LOITER"
+        assert vehicle.telemetry.mode == "AUTO.LOITER"
 
-        await vehicle.set_mode("OFFBOARD")  # and it still answers
+        await vehicle.commands.set_mode("OFFBOARD")  # and it still answers
         assert (await fake.expect("COMMAND_LONG")).command == mavlink.MAV_CMD_DO_SET_MODE
     finally:
         vehicle.close()
@@ -416,8 +417,8 @@ async def test_a_second_autopilot_on_the_port_is_never_listened_to():
     the stub's mode, takes the stub's refusal, and sends the impostor nothing."""
     async with MavlinkLink("udpin://127.0.0.1:0") as link, Simulator(port=link.local_address[1], local_port=0):
         vehicle = Vehicle(link)
-        await vehicle.wait_heartbeat(5)
-        await vehicle.request_telemetry()
+        await wait_heartbeat(vehicle, 5)
+        await vehicle.commands.request_telemetry()
         impostor = await FakeAutopilot(system_id=2).start()
         to = link.local_address
 
@@ -433,16 +434,18 @@ async def test_a_second_autopilot_on_the_port_is_never_listened_to():
 
         shouting = asyncio.create_task(shout())
         try:
-            stream = vehicle.samples(maxsize=1000)
+            stream = vehicle.telemetry.samples(maxsize=1000)
             got = [await stream.get() for _ in range(100)]
-            await vehicle.set_mode("OFFBOARD")
+            await vehicle.commands.set_mode("OFFBOARD")
             with pytest.raises(CommandRefused, match=r"^arm: TEMPORARILY_REJECTED"):
-                await vehicle.arm()  # the stub refuses; the impostor's ACCEPTED is not taken
+                await vehicle.commands.arm()  # the stub refuses; the impostor's ACCEPTED is not taken
         finally:
             shouting.cancel()
             await asyncio.gather(shouting, return_exceptions=True)
         assert all(abs(s.state.x[0]) < 1 and s.state.t < 1000 for s in got)
-        assert vehicle.mode in ("OFFBOARD", "AUTO.LOITER") and not vehicle.armed  # the stub's, never ALTCTL
+        assert (
+            vehicle.telemetry.mode in ("OFFBOARD", "AUTO.LOITER") and not vehicle.telemetry.armed
+        )  # the stub's, never ALTCTL
         assert link.autopilot is not None and link.autopilot.system_id == 1
         assert link.counters.foreign_system > 300
         assert impostor.datagrams == []

@@ -17,6 +17,7 @@ import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter
 from flight_helpers import PLANS, fly
 from pymavlink.dialects.v20 import common as mavlink
+from vehicle_waits import wait_heartbeat
 
 from offboard.link.signing import MessageSigning, SigningKeyError, parse_key_hex, read_key_file
 from offboard.link.transport import LinkError, MavlinkLink
@@ -200,7 +201,11 @@ async def test_a_keyed_link_ignores_unsigned_wrongly_signed_and_replayed_message
 
         assert link.counters.replayed == 1
         assert link.counters.unsigned == 4
-        assert vehicle.position is None and vehicle.sample is None and vehicle.counters.positions == 0
+        assert (
+            vehicle.telemetry.position is None
+            and vehicle.telemetry.sample is None
+            and vehicle.telemetry.counters.positions == 0
+        )
         vehicle.close()
 
 
@@ -210,10 +215,10 @@ async def test_a_forged_frame_with_a_far_future_timestamp_locks_no_one_out(fake)
     async with MavlinkLink("udpin://127.0.0.1:0", signing_key=KEY) as link:
         vehicle = Vehicle(link)
         fake.heartbeat(link.local_address)
-        await vehicle.wait_heartbeat(2)
+        await wait_heartbeat(vehicle, 2)
         forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         _sign(forger, OTHER_KEY, link_id=3, timestamp=(1 << 48) - 10)
-        samples = vehicle.samples()
+        samples = vehicle.telemetry.samples()
         fake.send_raw(mavlink.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3).pack(forger))
         fake.position(2000, x=(1.0, 2.0, 3.0))
         fake.attitude(2000)
@@ -229,11 +234,11 @@ async def test_the_simulator_with_the_same_key_flies_and_with_another_one_is_nev
         Simulator(port=link.local_address[1], local_port=0, signing_key=KEY),
     ):
         vehicle = Vehicle(link)
-        await vehicle.wait_heartbeat(5)
-        assert [a.result for a in await vehicle.request_telemetry()] == ["ACCEPTED"] * len(TELEMETRY_STREAMS)
-        samples = vehicle.samples()
+        await wait_heartbeat(vehicle, 5)
+        assert [a.result for a in await vehicle.commands.request_telemetry()] == ["ACCEPTED"] * len(TELEMETRY_STREAMS)
+        samples = vehicle.telemetry.samples()
         assert (await samples.get()).state.t > 0
-        await vehicle.set_mode("OFFBOARD")
+        await vehicle.commands.set_mode("OFFBOARD")
         c = link.counters
         assert (c.unsigned, c.bad_signature, c.bad_data) == (0, 0, 0)
         vehicle.close()

@@ -33,8 +33,8 @@ def _error_classes() -> dict[str, type[BaseException]]:
 # Exceptions that are not one-line errors for the user: control flow inside the link and the app.
 NOT_USER_ERRORS = {
     "offboard.link.queue.QueueClosed",
-    "offboard.vehicle.CommandRefused",
-    "offboard.vehicle.VehicleTimeout",
+    "offboard.vehicle.commands.CommandRefused",
+    "offboard.vehicle.telemetry.VehicleTimeout",
 }
 
 

@@ -29,6 +29,7 @@ import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter
 from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, UdpProxy, free_port, gcs_heartbeat, offboard_command, stop_process
 from pymavlink.dialects.v20 import common as mavlink
+from vehicle_waits import wait_heartbeat
 
 from offboard.link.commands import CommandTimeout
 from offboard.link.transport import MavlinkLink
@@ -176,7 +177,7 @@ async def test_a_command_gets_through_a_link_that_loses_its_first_tries():
     async with MavlinkLink("udpin://127.0.0.1:0", on_frame=frames) as link:
         vehicle = Vehicle(link, command_timeout=0.05)
         fake.heartbeat(link.local_address)
-        await vehicle.wait_heartbeat(2)
+        await wait_heartbeat(vehicle, 2)
         lost = 0
 
         def lossy(cmd: mavlink.MAVLink_message) -> int | None:
@@ -188,7 +189,7 @@ async def test_a_command_gets_through_a_link_that_loses_its_first_tries():
             return mavlink.MAV_RESULT_ACCEPTED
 
         fake.responder = lossy
-        ack = await vehicle.arm()
+        ack = await vehicle.commands.arm()
         assert ack.result_name == "ACCEPTED" and lost == 6
         assert len(fake.received("COMMAND_LONG")) == 7
 
@@ -197,7 +198,7 @@ async def test_a_command_gets_through_a_link_that_loses_its_first_tries():
 
         fake.responder = heard_but_unanswered
         with pytest.raises(CommandTimeout, match=r"^arm: no COMMAND_ACK from the autopilot after 12 tries of 0.05 s"):
-            await vehicle.arm()
+            await vehicle.commands.arm()
         vehicle.close()
     fake.close()
 

@@ -14,6 +14,7 @@ import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter, ManualClock
 from pymavlink.dialects.v20 import common as mavlink
 from stream_fakes import PtyAutopilot
+from vehicle_waits import wait_heartbeat
 
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.link.url import LinkUrlError
@@ -102,8 +103,8 @@ async def test_the_autopilots_ack_to_the_ground_station_never_answers_the_apps_c
     async with MavlinkLink("udpin://127.0.0.1:0", clock=ManualClock(), on_frame=frames, forward=[_udpout(gcs)]) as link:
         vehicle = Vehicle(link, command_timeout=5.0)  # no retry within the test
         autopilot.heartbeat(link.local_address)
-        await vehicle.wait_heartbeat(2)
-        apps = asyncio.create_task(vehicle.command("hold", DO_SET_MODE, 1, 4, 3))
+        await wait_heartbeat(vehicle, 2)
+        apps = asyncio.create_task(vehicle.commands.command("hold", DO_SET_MODE, 1, 4, 3))
         mine = await autopilot.expect("COMMAND_LONG")
         assert (mine.get_srcSystem(), mine.get_srcComponent()) == (1, 191)
 
@@ -141,8 +142,8 @@ async def test_an_ack_is_ours_only_from_the_autopilot_and_for_us(autopilot, send
     async with MavlinkLink("udpin://127.0.0.1:0", clock=ManualClock()) as link:
         vehicle = Vehicle(link, command_timeout=5.0)
         autopilot.heartbeat(link.local_address)
-        await vehicle.wait_heartbeat(2)
-        pending = asyncio.create_task(vehicle.command("land", mavlink.MAV_CMD_NAV_LAND))
+        await wait_heartbeat(vehicle, 2)
+        pending = asyncio.create_task(vehicle.commands.command("land", mavlink.MAV_CMD_NAV_LAND))
         await autopilot.expect("COMMAND_LONG")
         for sysid_compid, target_ids, result in (
             (sender, target, mavlink.MAV_RESULT_DENIED),

@@ -12,6 +12,7 @@ import asyncio
 import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter, ManualClock
 from pymavlink.dialects.v20 import common as mavlink
+from vehicle_waits import wait_heartbeat
 
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.log.recorder import Recorder
@@ -91,16 +92,16 @@ async def test_the_vehicle_of_the_chosen_system_takes_its_telemetry_and_acks_onl
     ) as link:
         vehicle = Vehicle(link, command_timeout=5.0)
         two.heartbeat(link.local_address)
-        await vehicle.wait_heartbeat(2)
+        await wait_heartbeat(vehicle, 2)
         one.heartbeat(link.local_address, armed=True)
         one.send(mavlink.MAVLink_local_position_ned_message(5, 9.0, 9.0, -9.0, 0, 0, 0), link.local_address)
         one.send(_attitude(5), link.local_address)
         two.position(5, (1.0, 2.0, -3.0))
         two.attitude(5)
-        await frames.until(lambda: vehicle.sample is not None)
-        assert vehicle.sample.state.x == (1.0, 2.0, -3.0) and not vehicle.armed
+        await frames.until(lambda: vehicle.telemetry.sample is not None)
+        assert vehicle.telemetry.sample.state.x == (1.0, 2.0, -3.0) and not vehicle.telemetry.armed
 
-        task = asyncio.create_task(vehicle.arm())
+        task = asyncio.create_task(vehicle.commands.arm())
         command = await two.expect("COMMAND_LONG")
         assert (command.target_system, command.target_component) == (2, 1)
         # Vehicle 1 acknowledges "our" command, addressed to us: it is not the autopilot we fly, so it does not count.

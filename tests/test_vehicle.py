@@ -12,6 +12,7 @@ from mavsdk import ComponentType, Configuration
 from mavsdk.asyncio import Mavsdk
 from mavsdk.asyncio.plugins.action_server import ActionServerAsync
 from pymavlink.dialects.v20 import common as mavlink
+from vehicle_waits import wait_heartbeat, wait_mode
 
 from offboard.geometry import quat_to_rot
 from offboard.link.commands import CommandTimeout
@@ -48,7 +49,7 @@ async def rig():
     link = await MavlinkLink("udpin://127.0.0.1:0", clock=clock, on_frame=frames).start()
     vehicle = Vehicle(link, command_timeout=TRY_S)
     fake.heartbeat(link.local_address)
-    await vehicle.wait_heartbeat(2)
+    await wait_heartbeat(vehicle, 2)
     await fake.expect("HEARTBEAT")  # the link's answer
     yield Rig(fake, link, vehicle, clock, frames)
     vehicle.close()
@@ -68,7 +69,7 @@ async def test_telemetry_is_requested_stream_by_stream_with_its_interval(rig):
     home = mavlink.MAVLINK_MSG_ID_HOME_POSITION
     rig.fake.responder = lambda cmd: mavlink.MAV_RESULT_FAILED if cmd.param1 == home else ACCEPTED
 
-    answers = await rig.vehicle.request_telemetry()
+    answers = await rig.vehicle.commands.request_telemetry()
 
     sent = [await rig.fake.expect("COMMAND_LONG") for _ in answers]
     assert [(c.command, c.param1, c.param2) for c in sent] == [
@@ -90,21 +91,13 @@ async def test_telemetry_is_requested_stream_by_stream_with_its_interval(rig):
     )
 
 
-async def test_message_interval_default_and_stop(rig):
-    rig.fake.responder = lambda cmd: ACCEPTED
-    await rig.vehicle.set_message_interval(mavlink.MAVLINK_MSG_ID_ALTITUDE, None)
-    await rig.vehicle.set_message_interval(mavlink.MAVLINK_MSG_ID_ALTITUDE, 0)
-    assert (await rig.fake.expect("COMMAND_LONG")).param2 == 0
-    assert (await rig.fake.expect("COMMAND_LONG")).param2 == -1
-
-
 # -- commands ------------------------------------------------------------------------------------------------------
 
 
 async def test_a_command_is_retried_until_acknowledged(rig):
     rig.fake.responder = lambda cmd: ACCEPTED if cmd.confirmation == 2 else None  # the third try gets through
 
-    ack = await rig.vehicle.arm()
+    ack = await rig.vehicle.commands.arm()
 
     tries = [await rig.fake.expect("COMMAND_LONG") for _ in range(3)]
     assert ack.tries == 3
@@ -116,7 +109,7 @@ async def test_a_command_is_retried_until_acknowledged(rig):
 
 async def test_silence_fails_after_four_tries(rig):
     with pytest.raises(CommandTimeout) as info:
-        await rig.vehicle.disarm()
+        await rig.vehicle.commands.disarm()
     assert str(info.value) == "disarm: no COMMAND_ACK from the autopilot after 4 tries of 0.05 s"
     assert len(rig.fake.received("COMMAND_LONG")) == 4
 
@@ -128,13 +121,13 @@ async def test_a_refusal_carries_the_autopilots_reason(rig):
 
     rig.fake.responder = refuse
     with pytest.raises(CommandRefused) as info:
-        await rig.vehicle.arm()
+        await rig.vehicle.commands.arm()
     assert str(info.value) == "arm: TEMPORARILY_REJECTED (Arming denied: No offboard signal)"
     assert info.value.result == REJECTED
 
 
 async def test_a_reason_sent_just_after_the_ack_is_still_used(rig):
-    arming = asyncio.create_task(rig.vehicle.arm())
+    arming = asyncio.create_task(rig.vehicle.commands.arm())
     cmd = await rig.fake.expect("COMMAND_LONG")
     rig.fake.ack(cmd, mavlink.MAV_RESULT_DENIED)
     rig.fake.status_text("Boring info", severity=mavlink.MAV_SEVERITY_INFO)
@@ -146,13 +139,13 @@ async def test_a_reason_sent_just_after_the_ack_is_still_used(rig):
 async def test_a_refusal_without_words_is_explained_by_its_result(rig):
     rig.fake.responder = lambda cmd: mavlink.MAV_RESULT_UNSUPPORTED
     with pytest.raises(CommandRefused) as info:
-        await rig.vehicle.takeoff()
-    assert str(info.value) == "takeoff: UNSUPPORTED (the autopilot does not support this command)"
+        await rig.vehicle.commands.land()
+    assert str(info.value) == "land: UNSUPPORTED (the autopilot does not support this command)"
 
 
 async def test_in_progress_waits_for_the_final_result_without_resending(rig):
     rig.fake.responder = lambda cmd: mavlink.MAV_RESULT_IN_PROGRESS
-    landing = asyncio.create_task(rig.vehicle.land())
+    landing = asyncio.create_task(rig.vehicle.commands.land())
     cmd = await rig.fake.expect("COMMAND_LONG")
     with pytest.raises(TimeoutError):  # no re-send in the time of three more tries
         await rig.fake.expect("COMMAND_LONG", timeout=3 * TRY_S)
@@ -163,28 +156,25 @@ async def test_in_progress_waits_for_the_final_result_without_resending(rig):
 
 async def test_mode_commands_use_px4_custom_modes(rig):
     rig.fake.responder = lambda cmd: ACCEPTED
-    await rig.vehicle.set_mode("offboard")
+    await rig.vehicle.commands.set_mode("offboard")
     disarmed = await rig.fake.expect("COMMAND_LONG")
     rig.fake.heartbeat(armed=True)
-    await rig.settle(lambda: rig.vehicle.armed)
-    await rig.vehicle.hold()
+    await rig.settle(lambda: rig.vehicle.telemetry.armed)
+    await rig.vehicle.commands.hold()
     armed = await rig.fake.expect("COMMAND_LONG")
-    await rig.vehicle.takeoff()
-    takeoff = await rig.fake.expect("COMMAND_LONG")
-    await rig.vehicle.land()
+    await rig.vehicle.commands.land()
     land = await rig.fake.expect("COMMAND_LONG")
 
     assert (disarmed.command, disarmed.param1, disarmed.param2, disarmed.param3) == (176, 1, 6, 0)
     assert (armed.command, armed.param1, armed.param2, armed.param3) == (176, 129, 4, 3)
     assert _unused_params_are_nan(disarmed, 4) and _unused_params_are_nan(armed, 4)
-    assert takeoff.command == 22 and _unused_params_are_nan(takeoff, 1)
     assert land.command == 21 and _unused_params_are_nan(land, 1)
     with pytest.raises(ValueError, match="unknown PX4 mode 'SPORT'"):
-        await rig.vehicle.set_mode("SPORT")
+        await rig.vehicle.commands.set_mode("SPORT")
 
 
 async def test_acks_from_other_components_are_not_taken_for_the_autopilots(rig):
-    arming = asyncio.create_task(rig.vehicle.arm())
+    arming = asyncio.create_task(rig.vehicle.commands.arm())
     cmd = await rig.fake.expect("COMMAND_LONG")
     ack = mavlink.MAVLink_command_ack_message(cmd.command, REJECTED, 0, 0, 1, 191)
     rig.fake.send(ack, component_id=mavlink.MAV_COMP_ID_CAMERA)
@@ -196,7 +186,7 @@ async def test_acks_from_other_components_are_not_taken_for_the_autopilots(rig):
 
 
 async def test_each_fresh_attitude_and_position_pair_makes_one_sample(rig):
-    samples = rig.vehicle.samples(maxsize=16)
+    samples = rig.vehicle.telemetry.samples(maxsize=16)
     yaw90 = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
     fake = rig.fake
     fake.attitude(1000)  # no position yet: unpaired
@@ -209,7 +199,9 @@ async def test_each_fresh_attitude_and_position_pair_makes_one_sample(rig):
     fake.position(999)  # older than the one held: old
     fake.position(1020, x=(math.inf, 0.0, 0.0))  # rejected
     fake.attitude(1100)  # the position is 100 ms old: unpaired
-    await rig.settle(lambda: rig.vehicle.counters.attitudes == 7 and rig.vehicle.counters.positions == 3)
+    await rig.settle(
+        lambda: rig.vehicle.telemetry.counters.attitudes == 7 and rig.vehicle.telemetry.counters.positions == 3
+    )
 
     first, second = samples.get_nowait(), samples.get_nowait()
     assert samples.get_nowait() is None
@@ -222,8 +214,8 @@ async def test_each_fresh_attitude_and_position_pair_makes_one_sample(rig):
     assert first.state.Omega == pytest.approx((0.01, 0.02, 0.03), rel=1e-6)
     assert first.position_t == 1.0
     assert first.rx_time == rig.clock()
-    assert rig.vehicle.sample == second
-    assert rig.vehicle.counters.as_dict() == {
+    assert rig.vehicle.telemetry.sample == second
+    assert rig.vehicle.telemetry.counters.as_dict() == {
         "attitudes": 7,
         "positions": 3,
         "samples": 2,
@@ -236,10 +228,10 @@ async def test_each_fresh_attitude_and_position_pair_makes_one_sample(rig):
 
 
 async def test_a_datagram_is_paired_whole_whatever_its_order(rig):
-    samples = rig.vehicle.samples(maxsize=4)
+    samples = rig.vehicle.telemetry.samples(maxsize=4)
     fake = rig.fake
     fake.position(996)
-    await rig.settle(lambda: rig.vehicle.counters.positions == 1)
+    await rig.settle(lambda: rig.vehicle.telemetry.counters.positions == 1)
 
     def att(t: int) -> bytes:
         return fake.pack(mavlink.MAVLink_attitude_quaternion_message(t, 1, 0, 0, 0, 0, 0, 0, [0.0] * 4))
@@ -249,26 +241,26 @@ async def test_a_datagram_is_paired_whole_whatever_its_order(rig):
 
     fake.send_raw(att(1000) + pos(1000, 1.0))  # a simulator tick, attitude first
     fake.send_raw(att(1004) + att(1008) + pos(1008, 2.0))  # a burst: only the newest attitude is paired
-    await rig.settle(lambda: rig.vehicle.counters.positions == 3)
+    await rig.settle(lambda: rig.vehicle.telemetry.counters.positions == 3)
 
     first, second = samples.get_nowait(), samples.get_nowait()
     assert first is not None and (first.state.t, first.position_t, first.state.x[0]) == (1.0, 1.0, 1.0)
     assert second is not None and (second.state.t, second.position_t, second.state.x[0]) == (1.008, 1.008, 2.0)
     assert samples.get_nowait() is None
-    assert (rig.vehicle.counters.samples, rig.vehicle.counters.superseded) == (2, 1)
+    assert (rig.vehicle.telemetry.counters.samples, rig.vehicle.telemetry.counters.superseded) == (2, 1)
 
 
 async def test_telemetry_from_other_components_is_not_the_vehicles(rig):
     rig.fake.send(mavlink.MAVLink_attitude_quaternion_message(5, 1, 0, 0, 0, 0, 0, 0, [0.0] * 4), component_id=154)
     rig.fake.attitude(6)
-    await rig.settle(lambda: rig.vehicle.counters.attitudes == 1)
-    assert rig.vehicle.attitude is not None and rig.vehicle.attitude.t == 0.006
+    await rig.settle(lambda: rig.vehicle.telemetry.counters.attitudes == 1)
+    assert rig.vehicle.telemetry.attitude is not None and rig.vehicle.telemetry.attitude.t == 0.006
 
 
 async def test_after_link_recovery_a_rebooted_vehicle_clock_is_accepted(rig):
     rig.fake.position(50_000)
     rig.fake.attitude(50_000)
-    await rig.settle(lambda: rig.vehicle.counters.samples == 1)
+    await rig.settle(lambda: rig.vehicle.telemetry.counters.samples == 1)
     rig.clock.advance(3.5)
     rig.link.poll()
     assert not rig.link.connected
@@ -276,16 +268,16 @@ async def test_after_link_recovery_a_rebooted_vehicle_clock_is_accepted(rig):
     await rig.settle(lambda: rig.link.connected)
     rig.fake.position(2_000)
     rig.fake.attitude(2_001)
-    await rig.settle(lambda: rig.vehicle.counters.samples == 2)
-    assert rig.vehicle.sample is not None and rig.vehicle.sample.state.t == 2.001
+    await rig.settle(lambda: rig.vehicle.telemetry.counters.samples == 2)
+    assert rig.vehicle.telemetry.sample is not None and rig.vehicle.telemetry.sample.state.t == 2.001
 
 
 async def test_a_slow_consumer_gets_the_newest_sample(rig):
-    newest_only = rig.vehicle.samples()
+    newest_only = rig.vehicle.telemetry.samples()
     rig.fake.position(10)
     for t in (11, 12, 13):
         rig.fake.attitude(t)
-    await rig.settle(lambda: rig.vehicle.counters.samples == 3)
+    await rig.settle(lambda: rig.vehicle.telemetry.counters.samples == 3)
     sample = await newest_only.get()
     assert sample.state.t == 0.013
     assert newest_only.dropped == 2
@@ -327,15 +319,15 @@ async def test_drop_oldest_queue_counts_drops_and_ends_when_closed():
 async def test_wait_armable_says_which_check_fails(rig):
     rig.fake.status_text("Preflight Fail: vertical velocity unstable")
     rig.fake.send(mavlink.MAVLink_sys_status_message(GYRO | ACCEL | GPS, GYRO | ACCEL | GPS, GYRO | ACCEL, *[0] * 10))
-    await rig.settle(lambda: rig.vehicle.sys_status is not None)
+    await rig.settle(lambda: rig.vehicle.telemetry.sys_status is not None)
     with pytest.raises(VehicleTimeout) as info:
-        await rig.vehicle.wait_armable(0.05)
+        await rig.vehicle.telemetry.wait_armable(0.05)
     assert str(info.value) == (
         "not armable after 0.05 s: pre-arm checks failing (PREARM_CHECK not set); "
         "last message: 'Preflight Fail: vertical velocity unstable'"
     )
 
-    waiting = asyncio.create_task(rig.vehicle.wait_armable(2))
+    waiting = asyncio.create_task(rig.vehicle.telemetry.wait_armable(2))
     # What PX4 v1.15 SIH sends once ready: no 3D_ACCEL bit in present or enabled, PREARM_CHECK in health.
     rig.fake.send(mavlink.MAVLink_sys_status_message(0x220002D, 0x221002D, 0x3220803F, *[0] * 10))
     status = await waiting
@@ -344,43 +336,35 @@ async def test_wait_armable_says_which_check_fails(rig):
 
 async def test_wait_armable_without_sys_status(rig):
     with pytest.raises(VehicleTimeout, match=r"^not armable after 0.01 s: no SYS_STATUS received$"):
-        await rig.vehicle.wait_armable(0.01)
+        await rig.vehicle.telemetry.wait_armable(0.01)
 
 
-async def test_wait_for_mode_arming_and_landing(rig):
-    fake = rig.fake
-    mode = asyncio.create_task(rig.vehicle.wait_mode("OFFBOARD", 2))
+async def test_waits_wake_on_each_heartbeat_and_disarming_is_awaited(rig):
+    fake, telemetry = rig.fake, rig.vehicle.telemetry
+    mode = asyncio.create_task(wait_mode(rig.vehicle, "OFFBOARD", 2))
     fake.heartbeat(custom_mode=LOITER)
     fake.heartbeat(custom_mode=OFFBOARD, armed=True)
     assert (await mode).mode == "OFFBOARD"
-    assert rig.vehicle.armed
-    assert (await rig.vehicle.wait_armed(0.01)).armed
+    assert telemetry.armed and telemetry.mode == "OFFBOARD"
 
     with pytest.raises(VehicleTimeout, match=r"^still armed after 0.01 s$"):
-        await rig.vehicle.wait_disarmed(0.01)
-    with pytest.raises(VehicleTimeout, match=r"^mode is OFFBOARD after 0.01 s, not AUTO.LOITER$"):
-        await rig.vehicle.wait_mode("hold", 0.01)
-
-    landed = asyncio.create_task(rig.vehicle.wait_landed(2))
-    fake.send(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_IN_AIR))
-    await rig.settle(lambda: rig.vehicle.extended_sys_state is not None)
-    assert not landed.done()
-    fake.send(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_ON_GROUND))
-    assert (await landed).landed == "ON_GROUND"
-    disarmed = asyncio.create_task(rig.vehicle.wait_disarmed(2))
+        await telemetry.wait_disarmed(0.01)
+    disarmed = asyncio.create_task(telemetry.wait_disarmed(2))
     fake.heartbeat()
     assert not (await disarmed).armed
 
 
-async def test_wait_landed_names_the_landed_state(rig):
-    rig.fake.send(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_LANDING))
-    await rig.settle(lambda: rig.vehicle.extended_sys_state is not None)
-    with pytest.raises(VehicleTimeout, match=r"^not landed after 0.01 s: LANDING$"):
-        await rig.vehicle.wait_landed(0.01)
+async def test_on_ground_is_the_land_detectors_word(rig):
+    telemetry = rig.vehicle.telemetry
+    assert not telemetry.on_ground  # no EXTENDED_SYS_STATE yet
+    for state, on_ground in (("LANDING", False), ("IN_AIR", False), ("ON_GROUND", True)):
+        rig.fake.send(mavlink.MAVLink_extended_sys_state_message(0, getattr(mavlink, f"MAV_LANDED_STATE_{state}")))
+        await rig.settle(lambda s=state: telemetry.extended_sys_state and telemetry.extended_sys_state.landed == s)
+        assert telemetry.on_ground is on_ground
 
 
 async def test_status_texts_are_events_and_chunks_are_joined(rig):
-    texts = rig.vehicle.status_texts()
+    texts = rig.vehicle.telemetry.status_texts()
     long_text = "x" * 50 + "yz"
     rig.fake.status_text("Takeoff detected", severity=mavlink.MAV_SEVERITY_INFO)
     rig.fake.status_text(long_text[:50], id=7, chunk=0)
@@ -388,21 +372,20 @@ async def test_status_texts_are_events_and_chunks_are_joined(rig):
     first, second = await texts.get(), await texts.get()
     assert (first.text, first.severity_name) == ("Takeoff detected", "INFO")
     assert (second.text, second.severity_name) == (long_text, "CRITICAL")
-    assert rig.vehicle.counters.status_texts == 2
+    assert rig.vehicle.telemetry.counters.status_texts == 2
 
 
-async def test_records_keep_vehicle_time_and_age_on_the_link_clock(rig):
+async def test_records_keep_vehicle_time_and_the_link_clocks_receive_time(rig):
     rig.fake.send(mavlink.MAVLink_home_position_message(473977420, 85455940, 488000, 0.5, -0.5, 0.1, [1, 0, 0, 0],
                                                         0, 0, 0, 12_345_000))  # fmt: skip
-    await rig.settle(lambda: rig.vehicle.home is not None)
-    home = rig.vehicle.home
+    await rig.settle(lambda: rig.vehicle.telemetry.home is not None)
+    home = rig.vehicle.telemetry.home
     assert home is not None
     assert (home.latitude_deg, home.longitude_deg, home.altitude_m) == pytest.approx((47.397742, 8.545594, 488.0))
     assert home.x == pytest.approx((0.5, -0.5, 0.1))
     assert home.t == 12.345
-    rig.clock.advance(0.25)
-    assert rig.vehicle.age(home) == 0.25
-    assert rig.vehicle.mode == "AUTO.LOITER"
+    assert home.rx_time == rig.link.now()
+    assert rig.vehicle.telemetry.mode == "AUTO.LOITER"
 
 
 # -- setpoints -----------------------------------------------------------------------------------------------------
@@ -411,23 +394,23 @@ async def test_records_keep_vehicle_time_and_age_on_the_link_clock(rig):
 async def test_attitude_targets_go_out_with_their_fields_and_send_time(rig):
     rig.clock.advance(0.5)
     q = (0.9, 0.1, -0.2, 0.3)
-    t = rig.vehicle.send_attitude_target(123_456, q, (0.0, 0.0, 0.0), 0.49, 7)
+    t = rig.vehicle.setpoints.send_attitude_target(123_456, q, (0.0, 0.0, 0.0), 0.49, 7)
     msg = await rig.fake.expect("SET_ATTITUDE_TARGET")
     assert t == 1000.5
     assert (msg.time_boot_ms, msg.target_system, msg.target_component, msg.type_mask) == (123_456, 1, 1, 7)
     assert msg.q == pytest.approx(q) and msg.thrust == pytest.approx(0.49)
 
-    rig.vehicle.send_attitude_target(123_460, (0.0, 0.0, 0.0, 0.0), (0.1, -0.1, 0.2), 0.5, 128)
+    rig.vehicle.setpoints.send_attitude_target(123_460, (0.0, 0.0, 0.0, 0.0), (0.1, -0.1, 0.2), 0.5, 128)
     rates = await rig.fake.expect("SET_ATTITUDE_TARGET")
     assert (rates.body_roll_rate, rates.body_pitch_rate, rates.body_yaw_rate) == pytest.approx((0.1, -0.1, 0.2))
 
 
 async def test_non_finite_setpoints_are_refused_unless_ignored(rig):
     with pytest.raises(ValueError, match="non-finite"):
-        rig.vehicle.send_attitude_target(1, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), math.nan, 7)
+        rig.vehicle.setpoints.send_attitude_target(1, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), math.nan, 7)
     with pytest.raises(ValueError, match="non-finite"):
-        rig.vehicle.send_attitude_target(1, (1.0, 0.0, 0.0, 0.0), (0.0, math.nan, 0.0), 0.5, 128)
-    rig.vehicle.send_attitude_target(1, (1.0, 0.0, 0.0, 0.0), (math.nan,) * 3, 0.5, 7)  # rates ignored: fine
+        rig.vehicle.setpoints.send_attitude_target(1, (1.0, 0.0, 0.0, 0.0), (0.0, math.nan, 0.0), 0.5, 128)
+    rig.vehicle.setpoints.send_attitude_target(1, (1.0, 0.0, 0.0, 0.0), (math.nan,) * 3, 0.5, 7)  # rates ignored: fine
     assert (await rig.fake.expect("SET_ATTITUDE_TARGET")).type_mask == 7
 
 
@@ -443,12 +426,12 @@ async def test_a_mavsdk_autopilot_is_found_and_answers_commands():
             action = ActionServerAsync(await autopilot.server_component_by_type(ComponentType.AUTOPILOT))
             vehicle = Vehicle(link, command_timeout=TRY_S)
 
-            await vehicle.wait_heartbeat(5)
+            await wait_heartbeat(vehicle, 5)
             assert link.autopilot is not None and (link.autopilot.system_id, link.autopilot.component_id) == (1, 1)
             with pytest.raises(CommandRefused, match=r"^arm: TEMPORARILY_REJECTED \("):
-                await vehicle.arm()
+                await vehicle.commands.arm()
             await action.set_armable(True, True)
-            assert (await vehicle.arm()).result == ACCEPTED
+            assert (await vehicle.commands.arm()).result == ACCEPTED
             assert link.counters.bad_data == 0
         finally:
             autopilot.destroy()
@@ -462,31 +445,31 @@ async def test_sitl_stub_is_found_streams_paired_telemetry_and_answers_commands(
     """Against sitl_stub in real time: discovery, rate requests, one sample per tick, a refusal and acceptances."""
     async with MavlinkLink("udpin://127.0.0.1:0") as link, Simulator(port=link.local_address[1], local_port=0):
         vehicle = Vehicle(link)
-        heartbeat = await vehicle.wait_heartbeat(5)
+        heartbeat = await wait_heartbeat(vehicle, 5)
         assert (heartbeat.type, heartbeat.autopilot, heartbeat.mode) == (2, 12, "AUTO.LOITER")
 
-        answers = await vehicle.request_telemetry()
+        answers = await vehicle.commands.request_telemetry()
         assert [a.result for a in answers] == ["ACCEPTED"] * len(TELEMETRY_STREAMS)
 
-        stream = vehicle.samples(maxsize=100)
+        stream = vehicle.telemetry.samples(maxsize=100)
         samples = [await stream.get() for _ in range(25)]
         times = [s.state.t for s in samples]
         # One sample per 4 ms tick (a datagram lost on a loaded machine would leave a whole number of ticks out).
         ticks = [(b - a) / 0.004 for a, b in itertools.pairwise(times)]
-        assert all(t == pytest.approx(round(t)) and round(t) >= 1 for t in ticks), (times, vehicle.counters)
+        assert all(t == pytest.approx(round(t)) and round(t) >= 1 for t in ticks), (times, vehicle.telemetry.counters)
         assert sorted(ticks)[len(ticks) // 2] == pytest.approx(1.0)
         assert all(s.position_t == s.state.t for s in samples)  # each tick's attitude with its own position
         assert stream.dropped == 0
 
-        await vehicle.set_mode("OFFBOARD")  # accepted while disarmed, even without setpoints
-        await vehicle.wait_mode("OFFBOARD", 3)
+        await vehicle.commands.set_mode("OFFBOARD")  # accepted while disarmed, even without setpoints
+        await wait_mode(vehicle, "OFFBOARD", 3)
         # An onboard link hears no STATUSTEXT (PX4 sends them only where a ground station is): the refusal's words
         # are the app's own.
         refusal = r"^arm: TEMPORARILY_REJECTED \(the autopilot cannot do it in its current state\)$"
         with pytest.raises(CommandRefused, match=refusal):
-            await vehicle.arm()
-        await vehicle.hold()
-        await vehicle.wait_armable(3)
+            await vehicle.commands.arm()
+        await vehicle.commands.hold()
+        await vehicle.telemetry.wait_armable(3)
 
         c = link.counters
-        assert (c.bad_data, c.foreign_system, c.unknown_messages, vehicle.counters.non_finite) == (0, 0, 0, 0)
+        assert (c.bad_data, c.foreign_system, c.unknown_messages, vehicle.telemetry.counters.non_finite) == (0, 0, 0, 0)

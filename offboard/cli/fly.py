@@ -279,7 +279,7 @@ async def _fly(
                     EventKind.COUNTERS,
                     "what the link and the telemetry counted",
                     link=link.counters.as_dict(),
-                    telemetry=vehicle.counters.as_dict(),
+                    telemetry=vehicle.telemetry.counters.as_dict(),
                 )
 
 
