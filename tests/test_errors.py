@@ -53,7 +53,7 @@ def test_every_error_of_the_package_is_an_offboard_error():
         ("offboard.link.url.LinkUrlError", 2),
         ("offboard.link.signing.SigningKeyError", 2),
         ("offboard.cli.UserError", 2),
-        ("offboard.runner.FlightError", 1),
+        ("offboard.flight.sequence.FlightError", 1),
         ("offboard.builtin_sim.SimulatorError", 1),
         ("offboard.link.ports.LinkError", 1),
     ],

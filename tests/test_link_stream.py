@@ -548,7 +548,8 @@ def test_a_ground_station_forwarded_during_a_flight_sees_every_frame_and_the_sum
 @pytest.mark.timeout(FLIGHT_TIMEOUT_S + 30)
 @pytest.mark.parametrize("stub_bridge", ["pty"], indirect=True)
 def test_forwarding_and_a_system_id_given_with_connect_reach_the_link(tmp_path, stub_bridge):
-    # runner.connect passes --forward and --sysid to the link it opens, as the built-in simulator's link has them.
+    # connect (offboard.flight.sequence) passes --forward and --sysid to the link it opens, as the built-in
+    # simulator's link has them.
     flown, gcs = _fly_forwarded(tmp_path, "--connect", stub_bridge.url, "--sysid", "1")
     # What the pty held before the app opened it is read at once; the link opens its forward endpoints before its
     # own port, so even those first frames reach the ground station.

@@ -1,8 +1,9 @@
 """Several vehicles on one link: ``autopilot_system_id`` picks one, and the others' traffic is counted and ignored.
 
 Two fake autopilots on their own loopback sockets (systems 1 and 2) speak to one udpin link, as several vehicles do
-on one radio or one simulator host; the link is asked for system 2. Then ``runner.connect``, which ``offboard fly
---connect URL --sysid N`` calls: the system id reaches the link it opens, and an absent one is named in one line.
+on one radio or one simulator host; the link is asked for system 2. Then ``offboard.flight.sequence.connect``, which
+``offboard fly --connect URL --sysid N`` calls: the system id reaches the link it opens, and an absent one is named
+in one line.
 """
 
 from __future__ import annotations
@@ -14,9 +15,9 @@ from fake_autopilot import FakeAutopilot, FrameWaiter, ManualClock
 from pymavlink.dialects.v20 import common as mavlink
 from vehicle_waits import wait_heartbeat
 
+from offboard.flight.sequence import FlightError, connect
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.log.recorder import Recorder
-from offboard.runner import FlightError, connect
 from offboard.vehicle import Vehicle
 
 pytestmark = pytest.mark.timeout(20)
@@ -115,7 +116,7 @@ async def test_the_vehicle_of_the_chosen_system_takes_its_telemetry_and_acks_onl
 
 
 async def _connect_to(fake: FakeAutopilot, recorder: Recorder, timeout: float) -> tuple[MavlinkLink, Vehicle]:
-    """``runner.connect`` over udpout to ``fake``, asking for system 2 and speaking as it; ``fake`` answers the
+    """``flight.sequence.connect`` over udpout to ``fake``, asking for system 2 and speaking as it; ``fake`` answers the
     link's first heartbeat with its own."""
     task = asyncio.create_task(
         connect(f"udpout://127.0.0.1:{fake.address[1]}", recorder, timeout, autopilot_system_id=2, system_id=2)

@@ -18,6 +18,8 @@ from typing import Any
 
 from offboard.builtin_sim import BuiltinSimulator, SimulatorError
 from offboard.cli import UserError
+from offboard.flight.sequence import ARMABLE_TIMEOUT_S, Flight, FlightError, FlightOptions, FlightResult, connect
+from offboard.flight.status import Status
 from offboard.link.forward import ForwardCounters
 from offboard.link.signing import parse_key_hex, read_key_file
 from offboard.link.transport import LinkError, MavlinkLink
@@ -30,7 +32,6 @@ from offboard.log.table import summary_table
 from offboard.plan.feasibility import check_plan
 from offboard.plan.load import load_plan
 from offboard.plan.model import Plan
-from offboard.runner import ARMABLE_TIMEOUT_S, Flight, FlightError, FlightOptions, FlightResult, Status, connect
 from offboard.vehicle import Vehicle
 
 
@@ -313,9 +314,7 @@ class _LiveLine:
     """On a terminal: one status line rewritten in place, with event lines printed above it."""
 
     def __call__(self, s: Status) -> None:
-        error = f"{s.position_error * 100:6.1f} cm" if s.position_error == s.position_error else "      - "
-        line = f"  {s.segment:<16} t {s.t:7.2f} s  seg {s.segment_time:6.2f} s  |e_x| {error}  thrust {s.thrust:.3f}"
-        print(f"\r\033[K{line}", end="", file=sys.stderr, flush=True)
+        print(f"\r\033[K{s.line()}", end="", file=sys.stderr, flush=True)
 
     def event(self, line: str) -> None:
         print("\r\033[K", end="", file=sys.stderr)

@@ -97,10 +97,10 @@ class Telemetry:
         self._dispatch: dict[str, Handler] = {
             "ATTITUDE_QUATERNION": self._on_attitude,
             "LOCAL_POSITION_NED": self._on_position,
-            "HEARTBEAT": self._on_heartbeat,
-            "SYS_STATUS": self._on_sys_status,
-            "EXTENDED_SYS_STATE": self._on_extended_sys_state,
-            "HOME_POSITION": self._on_home_position,
+            "HEARTBEAT": self._keep("heartbeat", decode_heartbeat),
+            "SYS_STATUS": self._keep("sys_status", decode_sys_status),
+            "EXTENDED_SYS_STATE": self._keep("extended_sys_state", decode_extended_sys_state),
+            "HOME_POSITION": self._keep("home", decode_home_position),
             "STATUSTEXT": self._on_status_text,
         }
         self._unsubscribers = (
@@ -257,21 +257,14 @@ class Telemetry:
             return
         self.position = pos
 
-    def _on_heartbeat(self, msg: MAVLink_message, rx_time: float) -> None:
-        self.heartbeat = decode_heartbeat(msg, rx_time)
-        self._notify()
+    def _keep(self, attribute: str, decode: Callable[[MAVLink_message, float], object]) -> Handler:
+        """The handler that decodes a message into ``attribute`` and wakes the waits: the state they watch."""
 
-    def _on_sys_status(self, msg: MAVLink_message, rx_time: float) -> None:
-        self.sys_status = decode_sys_status(msg, rx_time)
-        self._notify()
+        def handle(msg: MAVLink_message, rx_time: float) -> None:
+            setattr(self, attribute, decode(msg, rx_time))
+            self._notify()
 
-    def _on_extended_sys_state(self, msg: MAVLink_message, rx_time: float) -> None:
-        self.extended_sys_state = decode_extended_sys_state(msg, rx_time)
-        self._notify()
-
-    def _on_home_position(self, msg: MAVLink_message, rx_time: float) -> None:
-        self.home = decode_home_position(msg, rx_time)
-        self._notify()
+        return handle
 
     def _on_status_text(self, msg: MAVLink_message, rx_time: float) -> None:
         if msg.id:
