@@ -1,10 +1,11 @@
 """The app's own failsafes, as pure checks of one control step against the plan's limits.
 
-The runner runs these checks after every controller step (:func:`check_step`, all of them in order) and, on a
+The control loop (:mod:`offboard.flight.control_loop`) runs these checks after every controller step
+(:func:`check_step`, all of them in order) and, on a
 reason, stops streaming setpoints and commands Hold (PX4's AUTO.LOITER): a vehicle leaving its geofence, climbing
 through its ceiling, tilting far beyond what the plan allows or demanding more thrust than it has for a sustained
 time is not going to finish the plan safely, and PX4's own position controller is the better pilot from there.
-Stale telemetry and exceptions are caught by the runner itself (they have no step to check).
+Stale telemetry and exceptions are caught by the flight itself (they have no step to check).
 
 Margins: the feasibility check already held the *reference* to the limits before flight; these checks are on the
 *vehicle*, which deviates from the reference by its tracking error, so each limit has a margin that normal

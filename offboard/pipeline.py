@@ -1,8 +1,8 @@
 """One control step of a plan, from a vehicle state to the setpoint to send: sequencer -> controller -> setpoint.
 
-This is the whole data path between telemetry and SET_ATTITUDE_TARGET, with no I/O: the flight runner
-calls it on every fresh sample and ``offboard replay --rerun`` calls the very same code on recorded samples, so an
-unchanged controller reproduces its setpoints exactly.
+This is the whole data path between telemetry and SET_ATTITUDE_TARGET, with no I/O: the flight's control
+loop (:mod:`offboard.flight.control_loop`) calls it on every fresh sample and ``offboard replay --rerun`` calls the
+very same code on recorded samples, so an unchanged controller reproduces its setpoints exactly.
 
 The hover-thrust estimator (:class:`~offboard.control.thrust.HoverThrustTracker`, PX4's filter) runs on every step,
 fed from the states and the pipeline's own previous thrust command only, so a re-run reproduces it too. When the

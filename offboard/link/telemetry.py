@@ -12,9 +12,10 @@ own time, so the skew is visible in logs. Samples are strictly increasing in veh
 newer than the newest one seen, or a position older than the one held, is old data and is dropped. Non-finite
 values are rejected at decoding and never reach a sample.
 
-The vehicle applies the rule per datagram (:class:`offboard.vehicle.Vehicle`): it takes a datagram's positions
-first and pairs its newest attitude after, so a simulator that sends one tick's attitude and position together
-gets them paired together whatever their order. PX4 sends one message per datagram, where this is the plain rule.
+The vehicle applies the rule per datagram (:class:`offboard.vehicle.telemetry.Telemetry`): it takes a datagram's
+positions first and pairs its newest attitude after, so a simulator that sends one tick's attitude and position
+together gets them paired together whatever their order. PX4 sends one message per datagram, where this is the
+plain rule.
 """
 
 from __future__ import annotations
