@@ -24,7 +24,7 @@ from typing import Literal
 from offboard.control.setpoint import AttitudeSetpoint
 from offboard.failsafe import StepContext, Watches, check_step
 from offboard.flight.status import StatusLine
-from offboard.geometry import Vec3, rot_to_yaw, yaw_to_quat
+from offboard.geometry import rot_to_yaw, yaw_to_quat
 from offboard.link.telemetry import ControlSample
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind
@@ -70,7 +70,6 @@ class ControlLoop:
         self.phase: Phase = "idle"
         self.failsafes: list[str] = []
         self.pipeline: ControlPipeline | None = None
-        self.origin: Vec3 | None = None
         self._setpoints = setpoints
         self._telemetry = telemetry
         self._recorder = recorder
@@ -85,7 +84,7 @@ class ControlLoop:
         """The step of one control sample: send what the phase asks for, then record it."""
         state = sample.state
         if self.phase == "idle":
-            # level, current heading, zero thrust
+            # Level, current heading, zero thrust: a live offboard signal for PX4 and idling motors once armed.
             setpoint = AttitudeSetpoint(yaw_to_quat(rot_to_yaw(state.R)), 0.0)
             self._recorder.step(state, setpoint=setpoint, latency_s=self._send(sample, setpoint))
         elif self.phase == "flying":
@@ -128,12 +127,10 @@ class ControlLoop:
         state = sample.state
         if self.pipeline is None:
             # The origin is where the settled estimate has the vehicle as the plan starts, after arming.
-            self.origin = plan_origin(self.plan, state.x)
+            origin = plan_origin(self.plan, state.x)
             plan = self.plan if self._output is None else self.plan.with_output(self._output)
-            self.pipeline = ControlPipeline(plan, self.origin)
-            self._recorder.event(
-                EventKind.PLAN_STARTED, "plan started", t=state.t, origin=self.origin, output=self._output
-            )
+            self.pipeline = ControlPipeline(plan, origin)
+            self._recorder.event(EventKind.PLAN_STARTED, "plan started", t=state.t, origin=origin, output=self._output)
         step = self.pipeline.step(state)
         self._record_news(step, state.t)
         reason = self._check(step, state)
