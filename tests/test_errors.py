@@ -33,8 +33,8 @@ def _error_classes() -> dict[str, type[BaseException]]:
 # Exceptions that are not one-line errors for the user: control flow inside the link and the app.
 NOT_USER_ERRORS = {
     "offboard.link.queue.QueueClosed",
-    "offboard.vehicle.CommandRefused",
-    "offboard.vehicle.VehicleTimeout",
+    "offboard.vehicle.commands.CommandRefused",
+    "offboard.vehicle.telemetry.VehicleTimeout",
 }
 
 
@@ -53,7 +53,7 @@ def test_every_error_of_the_package_is_an_offboard_error():
         ("offboard.link.url.LinkUrlError", 2),
         ("offboard.link.signing.SigningKeyError", 2),
         ("offboard.cli.UserError", 2),
-        ("offboard.runner.FlightError", 1),
+        ("offboard.flight.sequence.FlightError", 1),
         ("offboard.builtin_sim.SimulatorError", 1),
         ("offboard.link.ports.LinkError", 1),
     ],

@@ -1,8 +1,9 @@
 """Several vehicles on one link: ``autopilot_system_id`` picks one, and the others' traffic is counted and ignored.
 
 Two fake autopilots on their own loopback sockets (systems 1 and 2) speak to one udpin link, as several vehicles do
-on one radio or one simulator host; the link is asked for system 2. Then ``runner.connect``, which ``offboard fly
---connect URL --sysid N`` calls: the system id reaches the link it opens, and an absent one is named in one line.
+on one radio or one simulator host; the link is asked for system 2. Then ``offboard.flight.sequence.connect``, which
+``offboard fly --connect URL --sysid N`` calls: the system id reaches the link it opens, and an absent one is named
+in one line.
 """
 
 from __future__ import annotations
@@ -12,10 +13,11 @@ import asyncio
 import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter, ManualClock
 from pymavlink.dialects.v20 import common as mavlink
+from vehicle_waits import wait_heartbeat
 
+from offboard.flight.sequence import FlightError, connect
 from offboard.link.transport import LinkError, MavlinkLink
 from offboard.log.recorder import Recorder
-from offboard.runner import FlightError, connect
 from offboard.vehicle import Vehicle
 
 pytestmark = pytest.mark.timeout(20)
@@ -91,16 +93,16 @@ async def test_the_vehicle_of_the_chosen_system_takes_its_telemetry_and_acks_onl
     ) as link:
         vehicle = Vehicle(link, command_timeout=5.0)
         two.heartbeat(link.local_address)
-        await vehicle.wait_heartbeat(2)
+        await wait_heartbeat(vehicle, 2)
         one.heartbeat(link.local_address, armed=True)
         one.send(mavlink.MAVLink_local_position_ned_message(5, 9.0, 9.0, -9.0, 0, 0, 0), link.local_address)
         one.send(_attitude(5), link.local_address)
         two.position(5, (1.0, 2.0, -3.0))
         two.attitude(5)
-        await frames.until(lambda: vehicle.sample is not None)
-        assert vehicle.sample.state.x == (1.0, 2.0, -3.0) and not vehicle.armed
+        await frames.until(lambda: vehicle.telemetry.sample is not None)
+        assert vehicle.telemetry.sample.state.x == (1.0, 2.0, -3.0) and not vehicle.telemetry.armed
 
-        task = asyncio.create_task(vehicle.arm())
+        task = asyncio.create_task(vehicle.commands.arm())
         command = await two.expect("COMMAND_LONG")
         assert (command.target_system, command.target_component) == (2, 1)
         # Vehicle 1 acknowledges "our" command, addressed to us: it is not the autopilot we fly, so it does not count.
@@ -114,7 +116,7 @@ async def test_the_vehicle_of_the_chosen_system_takes_its_telemetry_and_acks_onl
 
 
 async def _connect_to(fake: FakeAutopilot, recorder: Recorder, timeout: float) -> tuple[MavlinkLink, Vehicle]:
-    """``runner.connect`` over udpout to ``fake``, asking for system 2 and speaking as it; ``fake`` answers the
+    """``flight.sequence.connect`` over udpout to ``fake``, asking for system 2 and speaking as it; ``fake`` answers the
     link's first heartbeat with its own."""
     task = asyncio.create_task(
         connect(f"udpout://127.0.0.1:{fake.address[1]}", recorder, timeout, autopilot_system_id=2, system_id=2)
