@@ -138,19 +138,6 @@ def quat_to_rot(q: Quat) -> Mat3:
     )
 
 
-def rot_to_euler(R: Mat3) -> Vec3:
-    """Roll, pitch, yaw (ZYX Tait-Bryan angles, rad) of ``R`` (body FRD -> NED): the angles a pilot reads."""
-    s = R[2][0]
-    # Clamp rounding past +-1 without turning NaN into a number (comparisons with NaN are false).
-    s = 1.0 if s > 1.0 else -1.0 if s < -1.0 else s
-    return (math.atan2(R[2][1], R[2][2]), -math.asin(s), math.atan2(R[1][0], R[0][0]))
-
-
-def yaw_to_quat(yaw: float) -> Quat:
-    """The attitude (w, x, y, z) of a level vehicle heading ``yaw`` (rad about NED z)."""
-    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
-
-
 def rot_to_quat(R: Mat3) -> Quat:
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of a rotation matrix (Shepperd's method, stable at 180°)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R

@@ -9,7 +9,7 @@ fed from the states and the pipeline's own previous thrust command only, so a re
 plan asks for it (``VehicleSettings.estimate_hover_thrust``, the default unless the plan gives the thrust), the
 controller's newtons are mapped to PX4's collective through the model the estimate implies
 (:meth:`~offboard.control.thrust.ThrustModel.from_estimate`), so a vehicle heavier or weaker than the plan says
-still holds its altitude; otherwise the estimate is only logged. A pipeline is one flight, one arm cycle: the runner
+still holds its altitude; otherwise the estimate is only logged. A pipeline is one flight, one arm cycle: the flight
 builds a fresh one (a fresh estimate, PX4's reset on disarm) for every flight.
 
 The integral action of the plan (``ControllerSettings.integral``, Goodarzi, Lee & Lee 2013) is integrated here, on

@@ -47,7 +47,7 @@ from offboard.plan.toml_loader import parse_toml
 from offboard.state import RigidBodyState
 
 PLAN_STARTED = (EventKind.PLAN_STARTED, LEGACY_PLAN_STARTED)
-"""The runner's event at the first step that flies the plan (and its name in older logs); its fields ``origin``
+"""The flight's event at the first step that flies the plan (and its name in older logs); its fields ``origin``
 (local NED of the plan's zero, m) and ``output`` (the ``--output`` override, or null) say how the pipeline was
 built."""
 
@@ -91,7 +91,7 @@ class RecordedStep:
 
 @dataclass(frozen=True, slots=True)
 class RecordedFlight:
-    """The flying part of a log: its first state (which fixed the plan's origin), the runner's plan-started event,
+    """The flying part of a log: its first state (which fixed the plan's origin), the flight's plan-started event,
     and the steps that ran the pipeline, in recorded order."""
 
     first_state: RigidBodyState | None
@@ -103,7 +103,7 @@ def recorded_flight(records: Iterable[Record]) -> RecordedFlight:
     """The control steps among the state, control, setpoint and event ``records`` of a log, in file order.
 
     A step is a state followed by a control output and then a setpoint before the next state: exactly the steps in
-    which the runner flew the plan (an idle step before take-off records a setpoint but no control output).
+    which the flight flew the plan (an idle step before take-off records a setpoint but no control output).
     """
     first: RigidBodyState | None = None
     started: EventRecord | None = None
@@ -128,8 +128,8 @@ def recorded_flight(records: Iterable[Record]) -> RecordedFlight:
 
 
 def flight_origin(plan: Plan, flight: RecordedFlight) -> Vec3:
-    """Where the live flight put the plan's zero: the ``origin`` its plan-started event records, else the runner's
-    rule, :func:`~offboard.plan.sequencer.plan_origin` of the first recorded state (the runner fixes the origin at
+    """Where the live flight put the plan's zero: the ``origin`` its plan-started event records, else the flight's
+    rule, :func:`~offboard.plan.sequencer.plan_origin` of the first recorded state (the flight fixes the origin at
     its first sample, before it takes off; a log without states has no steps to re-run, and gets the local zero)."""
     if flight.plan_started is not None and "origin" in flight.plan_started.fields:
         x, y, z = flight.plan_started.fields["origin"]

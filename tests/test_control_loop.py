@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 
 from offboard.control.setpoint import AttitudeSetpoint
-from offboard.flight.control_loop import FLUSH_EVERY_S, ControlLoop, Ending
+from offboard.flight.control_loop import ControlLoop, Ending
 from offboard.flight.status import Status, StatusLine
 from offboard.geometry import so3_exp
 from offboard.link.telemetry import ControlSample
@@ -58,16 +58,12 @@ class FakeTelemetry:
 class FakeRecorder:
     steps: list[tuple[RigidBodyState, dict[str, Any]]] = field(default_factory=list)
     events: list[tuple[str, str, dict[str, Any]]] = field(default_factory=list)
-    flushes: int = 0
 
     def step(self, state: RigidBodyState, **fields: Any) -> None:
         self.steps.append((state, fields))
 
     def event(self, kind: str, text: str = "", **fields: Any) -> None:
         self.events.append((kind, text, fields))
-
-    def flush(self) -> None:
-        self.flushes += 1
 
     def kinds(self) -> list[str]:
         return [kind for kind, _, _ in self.events]
@@ -187,13 +183,6 @@ def test_a_repeated_failsafe_is_not_news():
     rig.loop.failsafe("link lost")
     assert rig.loop.failsafes == ["stale telemetry: no attitude and position sample for 0.5 s"]
     assert len(rig.ends) == 1 and rig.recorder.kinds() == [EventKind.FAILSAFE]
-
-
-def test_the_recorder_is_flushed_once_a_vehicle_second():
-    rig = Rig()
-    for k in range(int(2.5 * FLUSH_EVERY_S / 0.004)):
-        rig.feed(RigidBodyState(ON_GROUND.t + 0.004 * k, ON_GROUND.x))
-    assert rig.recorder.flushes == 3  # at 0, 1 and 2 s
 
 
 def test_the_status_line_shows_a_flying_step_a_few_times_a_second():

@@ -260,7 +260,7 @@ class HoverThrustTracker:
     so filtering both sides alike adds no bias, only delay. The low-pass starts from hover at the current estimate
     (``accel_z = 0``, ``thrust_z = hover_thrust``), a pair the model agrees with, so a start only scales the first
     innovations down for a few time constants. ``in_air`` holds while the vehicle is more than ``IN_AIR_HEIGHT``
-    above ``ground_z``, the altitude of the first state (the runner starts a flight on the ground); on the ground
+    above ``ground_z``, the altitude of the first state (the flight starts a flight on the ground); on the ground
     the filter only keeps its inputs warm.
 
     ``t``, ``v_z`` and ``tilt_cos`` are the previous state's; ``accel_z`` (NED, m/s², 0 at hover) and ``thrust_z``

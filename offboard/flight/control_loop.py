@@ -38,8 +38,6 @@ from offboard.vehicle.telemetry import Telemetry
 Phase = Literal["idle", "flying", "passive"]
 Progress = Callable[[str], None]
 
-FLUSH_EVERY_S = 1.0  # vehicle seconds: bounds the recorder's queue in lockstep runs
-
 
 class Ending(enum.StrEnum):
     """How the plan's part of a flight ended, which says what the app does next."""
@@ -78,7 +76,6 @@ class ControlLoop:
         self._output = output  # overrides the plan's controller.output
         self._status = status
         self._watches = Watches()  # what the failsafe checks carry from step to step
-        self._last_flush_t = -math.inf
 
     def on_sample(self, sample: ControlSample) -> None:
         """The step of one control sample: send what the phase asks for, then record it."""
@@ -95,11 +92,6 @@ class ControlLoop:
                 self._recorder.step(state)
         else:
             self._recorder.step(state)
-        if state.t - self._last_flush_t >= FLUSH_EVERY_S:
-            # After the setpoint is out, so the checkpoint never delays it: in lockstep the simulator computes the
-            # next tick meanwhile. It also bounds the recorder's backlog when the loop outruns the writer.
-            self._last_flush_t = state.t
-            self._recorder.flush()
 
     def failsafe(self, reason: str, t: float | None = None) -> None:
         """Stop the setpoints at once, log ``reason`` (at vehicle time ``t``) and end the plan for a Hold."""
@@ -197,4 +189,4 @@ class ControlLoop:
         return reason
 
 
-__all__ = ["FLUSH_EVERY_S", "ControlLoop", "Ending", "Phase"]
+__all__ = ["ControlLoop", "Ending", "Phase"]

@@ -1,7 +1,7 @@
 """The flight summary (docs/logs.md), computed from what a log recorded: ``fly`` and ``replay`` both call
 :func:`summarize`, so a live flight and its replay report the same numbers.
 
-Definitions (docs/logs.md has the event contract the runner follows):
+Definitions (docs/logs.md has the event contract the flight follows):
 
 - Segments are delimited by events: ``segment_start`` (fields ``name``, ``mode``) opens one, and the next
   ``segment_start``, a ``segment_end``, ``plan_completed`` or ``plan_aborted`` closes it; a segment still open at

@@ -1,5 +1,5 @@
 """Flight plans (pure): the model, the TOML and QGroundControl loaders, the pre-flight feasibility check and the
-segment sequencer the flight runner steps. See docs/plans.md."""
+segment sequencer the flight's control loop steps. See docs/plans.md."""
 
 from offboard.plan.build import BuiltSegment, build_segment
 from offboard.plan.errors import PlanError

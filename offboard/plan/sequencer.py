@@ -1,6 +1,6 @@
 """The plan's state machine, one control step at a time: which segment is flying, its reference, and when to switch.
 
-Pure logic for the flight runner: it is constructed from a validated :class:`~offboard.plan.model.Plan` and the
+Pure logic for the flight's control loop: it is constructed from a validated :class:`~offboard.plan.model.Plan` and the
 local NED position of the plan origin, and :meth:`Sequencer.step` is called with every fresh vehicle state. All
 timing is on the vehicle's clock (``state.t``); there is no I/O and no randomness, so a logged flight replays to the
 same outputs.
@@ -10,7 +10,7 @@ same outputs.
   ``timeout``; on the first that holds (in that order of precedence) the segment ends and the next is built from
   this very state, so its reference starts at the vehicle's position and velocity (``offboard.plan.build``), and
   with the acceleration the previous reference had, so that the feed-forward is continuous as well.
-- The plan ends with an action for the runner: ``"land"`` when a land segment with method "auto" starts (send
+- The plan ends with an action for the flight: ``"land"`` when a land segment with method "auto" starts (send
   AUTO.LAND), ``"done"`` after the last segment (after a "descend" land the vehicle is on the ground),
   ``"abort"`` when a segment with ``on_timeout = "abort"`` times out or a segment's reference cannot be built.
   From then on every step returns that action with a position hold where the vehicle can stop.
