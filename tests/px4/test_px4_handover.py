@@ -37,6 +37,16 @@ class GroundStation(threading.Thread):
         self.link = mavlink.MAVLink(None, srcSystem=GCS_SYSTEM, srcComponent=GCS_COMPONENT)
         self.stop = threading.Event()
         self.px4_main_mode: int | None = None
+        self._beats = 0
+        self._beat = threading.Condition()
+
+    def main_mode_after_next_heartbeats(self, n: int = 2, timeout: float = 5.0) -> int | None:
+        """PX4's main mode in the ``n``-th heartbeat from now: its 1 Hz heartbeat on this link can lag the app,
+        which sees the mode change on its own link and may be gone before the next one arrives here."""
+        with self._beat:
+            target = self._beats + n
+            self._beat.wait_for(lambda: self._beats >= target, timeout)
+            return self.px4_main_mode
 
     def run(self) -> None:
         parser = mavlink.MAVLink(None)
@@ -55,7 +65,10 @@ class GroundStation(threading.Thread):
                 continue
             for m in parser.parse_buffer(data) or []:
                 if m.get_type() == "HEARTBEAT" and m.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-                    self.px4_main_mode = (m.custom_mode >> 16) & 0xFF
+                    with self._beat:
+                        self.px4_main_mode = (m.custom_mode >> 16) & 0xFF
+                        self._beats += 1
+                        self._beat.notify_all()
 
 
 @pytest.mark.timeout(TIMEOUT_S + 60)
@@ -74,7 +87,7 @@ def test_a_ground_station_switching_px4_to_posctl_mid_circle_ends_the_flight_for
         wait_for_line(app.stderr, "'circle' (position)")
         command_mode(gcs.sock, gcs.to_px4, 3, 0, px4.system_id)
         out, err = app.communicate(timeout=TIMEOUT_S)
-        mode_after = gcs.px4_main_mode
+        mode_after = gcs.main_mode_after_next_heartbeats()
     finally:
         if app.poll() is None:
             app.kill()
