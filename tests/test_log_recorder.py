@@ -270,7 +270,14 @@ def test_every_channel_has_its_schema_encoding_and_message_count(flight: Flight)
     assert summary is not None and summary.statistics is not None
     channels = {ch.topic: ch for ch in summary.channels.values()}
     data = {c.topic: c for c in schema.DATA_CHANNELS}
-    view_schemas = dict(schema.VIEW_CHANNELS)
+    view_schemas = {
+        schema.VEHICLE_POSE: views.POSE_IN_FRAME,
+        schema.TF: views.FRAME_TRANSFORM,
+        schema.TF_STATIC: views.FRAME_TRANSFORM,
+        schema.REFERENCE_POSE: views.POSE_IN_FRAME,
+        schema.PLAN_PATH: views.SCENE_UPDATE,
+        schema.LOG: views.LOG,
+    }
     assert set(channels) == {*data, *view_schemas, schema.EVENTS}
     for topic, ch in channels.items():
         sch = summary.schemas[ch.schema_id]

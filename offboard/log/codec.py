@@ -204,6 +204,8 @@ class Channel:
                     if not f.derived:
                         values.append(self._value(f, f"r{i}", k))
                     k += f.kind.size
+            elif run.derived:  # written for the viewer, never read back: skipped, not copied or decoded
+                body += ["(n,) = _len(data, o)", "o += _n + n"]
             else:
                 body += [
                     "(n,) = _len(data, o)",
@@ -212,8 +214,7 @@ class Channel:
                 ]
                 if run.kind is Kind.STRING:
                     body.append(f"v_{run.name} = v_{run.name}.decode()")
-                if not run.derived:
-                    values.append(f"v_{run.name}")
+                values.append(f"v_{run.name}")
         body.append("return " + result.format(values=", ".join(values)))
         source = f"def {signature}:\n" + "\n".join(f"    {line}" for line in body)
         exec(compile(source, f"<decoder of {self.schema_name}>", "exec"), env)

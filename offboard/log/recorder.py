@@ -219,13 +219,12 @@ class Recorder:
         self._control = binary(schema.CONTROL_OUTPUT)
         self._setpoint = binary(schema.SETPOINT_SENT)
         self._hover_thrust = binary(schema.HOVER_THRUST_ESTIMATE)
-        views_of = dict(schema.VIEW_CHANNELS)
-        self._vehicle_pose = view(schema.VEHICLE_POSE, views_of[schema.VEHICLE_POSE])
-        self._tf = view(schema.TF, views_of[schema.TF])
-        self._tf_static = view(schema.TF_STATIC, views_of[schema.TF_STATIC])
-        self._reference_pose = view(schema.REFERENCE_POSE, views_of[schema.REFERENCE_POSE])
-        self._plan_path = view(schema.PLAN_PATH, views_of[schema.PLAN_PATH])
-        self._log_panel = view(schema.LOG, views_of[schema.LOG])
+        self._vehicle_pose = view(schema.VEHICLE_POSE, views.POSE_IN_FRAME)
+        self._tf = view(schema.TF, views.FRAME_TRANSFORM)
+        self._tf_static = view(schema.TF_STATIC, views.FRAME_TRANSFORM)
+        self._reference_pose = view(schema.REFERENCE_POSE, views.POSE_IN_FRAME)
+        self._plan_path = view(schema.PLAN_PATH, views.SCENE_UPDATE)
+        self._log_panel = view(schema.LOG, views.LOG)
         events = foxglove.Schema(
             name=schema.EVENT_SCHEMA_NAME, encoding="jsonschema", data=json.dumps(schema.EVENT_SCHEMA).encode()
         )
@@ -427,12 +426,10 @@ class Recorder:
             self._first_drop = exc
 
     def _fail(self, exc: BaseException) -> None:
-        """Writing failed (a full disk): the flight goes on unrecorded, and close() says why."""
+        """Writing failed (a full disk): the flight goes on unrecorded, and close() says why. The SDK's writer
+        refuses every write after a failed one, without raising, so the recording calls need no switch."""
         if self._failure is None:
             self._failure = exc
-        for name in ("_in", "_out", "_state", "_trajectory", "_attitude", "_control", "_setpoint", "_hover_thrust",
-                     "_vehicle_pose", "_tf", "_reference_pose", "_plan_path", "_log_panel", "_events"):  # fmt: skip
-            setattr(self, name, _discard)
 
     def _raise_failure(self) -> None:
         if self._failure is not None:
@@ -468,10 +465,6 @@ class Recorder:
             "frames": "world ENU (root) -> ned (static) -> body FRD",
             **{str(k): str(v) for k, v in extra.items()},
         }
-
-
-def _discard(data: bytes, log_time: int) -> None:
-    """Where messages go once writing has failed: the flight must not stop because its log cannot be written."""
 
 
 def _reason(exc: BaseException, path: Path) -> str:

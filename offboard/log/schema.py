@@ -389,16 +389,6 @@ DATA_CHANNELS: tuple[Channel, ...] = (
 )
 """The flight's own data, binary, each read back as a typed record."""
 
-VIEW_CHANNELS: tuple[tuple[str, Any], ...] = (
-    (VEHICLE_POSE, views.POSE_IN_FRAME),
-    (TF, views.FRAME_TRANSFORM),
-    (TF_STATIC, views.FRAME_TRANSFORM),
-    (REFERENCE_POSE, views.POSE_IN_FRAME),
-    (PLAN_PATH, views.SCENE_UPDATE),
-    (LOG, views.LOG),
-)
-"""Foxglove's views of the data (protobuf, Foxglove's schemas): topic and ``foxglove.Schema``."""
-
 
 def _decode_event(t_ns: int, data: bytes) -> EventRecord:
     d = json.loads(data)
