@@ -12,7 +12,8 @@ The simulator is started with ``--parent-pid`` of this process, so it exits with
 however the app dies (``kill -9`` included): no simulator outlives the app that started it. It always binds free
 ports (tests run beside a real PX4 on PX4's fixed ones); ``instance`` N gives it PX4 SITL instance N's system id
 (N + 1), and ``gcs_port`` adds PX4's ground-station link, sending to that port from a free one (``gcs_local_port``),
-where a test can play the ground station (e.g. command Hold mid-flight).
+where a test can play the ground station (e.g. command Hold mid-flight). ``faults`` are ``sitl-stub``'s link-fault
+options without the dashes (``{"loss": "0.1", "latency": "20"}``).
 """
 
 from __future__ import annotations
@@ -24,15 +25,10 @@ import os
 import re
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 from offboard.errors import OffboardError
-
-IDLE_SPEED = "5"
-"""With ``speed="max"``: the simulator's pace while the app is not stepping it (waiting for the pre-arm checks and
-the settled estimate, watching AUTO.LAND), in multiples of real time. The app keeps to the vehicle's clock, so the
-flight is the same; its waits take a fifth of the wall time."""
 
 _READY = re.compile(rb"^sitl-stub: udp (\S+):(\d+) -> \S+ gcs (?:\S+:(\d+) -> \S+|off) sysid (\d+)")
 START_TIMEOUT_S = 20.0
@@ -58,11 +54,13 @@ class BuiltinSimulator:
         instance: int | None = None,
         gcs_port: int | None = None,
         perfect_state: bool = False,
+        faults: Mapping[str, str] | None = None,
     ) -> None:
-        self.args = ["--port", str(port), "--local-port", "0", "--speed", speed, "--seed", str(seed)]
+        # "max" is strict lockstep: the app steps every tick from the first (offboard.link.lockstep), so the whole
+        # flight, waits and AUTO.LAND included, runs as fast as the two can take turns, the same at any load.
+        sim_speed = "lockstep" if speed == "max" else speed
+        self.args = ["--port", str(port), "--local-port", "0", "--speed", sim_speed, "--seed", str(seed)]
         self.args += ["--parent-pid", str(os.getpid())]
-        if speed == "max":
-            self.args += ["--idle-speed", IDLE_SPEED]
         if vehicle is not None:
             self.args += ["--vehicle", str(vehicle)]
         if instance is not None:
@@ -71,6 +69,8 @@ class BuiltinSimulator:
             self.args += ["--gcs-port", str(gcs_port)]
         if perfect_state:
             self.args.append("--perfect-state")
+        for name, value in (faults or {}).items():
+            self.args += [f"--{name}", str(value)]
         self._signing_key = signing_key
         self.process: asyncio.subprocess.Process | None = None
         self.local_port: int | None = None

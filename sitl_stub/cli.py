@@ -110,7 +110,8 @@ def _speed(text: str) -> float | str:
         make_clock(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
-    return "max" if text.strip().lower() == "max" else float(text)
+    word = text.strip().lower()
+    return word if word in ("max", "lockstep") else float(text)
 
 
 def _factor(text: str) -> float:
@@ -191,7 +192,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="UDP port of the ground-station link; 0 = any free port (default 18570+N, free with --local-port 0)",
     )
     parser.add_argument(
-        "--speed", type=_speed, default=1.0, help="real-time factor (> 0), or 'max' for lockstep (default 1)"
+        "--speed",
+        type=_speed,
+        default=1.0,
+        help="real-time factor (> 0); 'max' for lockstep with a client that steps; 'lockstep' for strict lockstep, "
+        "the client answering every tick from the first (default 1; see docs/simulator.md)",
     )
     parser.add_argument(
         "--idle-speed",

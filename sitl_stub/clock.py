@@ -30,6 +30,19 @@ the start. A simulator that falls behind catches up, but never by more than :dat
   one real-time tick (4 ms) to answer each sync tick, so a stepping client that lost the lock (a loaded machine)
   locks again within :data:`LOCK_AFTER` sync ticks instead of chasing the faster pace.
 
+**Strict lockstep** (``--speed lockstep``, what ``offboard fly --speed max`` starts): the client steps every sync
+tick from the very first one, so the same seed gives the same flight, bit for bit, however loaded the machine is.
+
+* The first tick (HEARTBEAT and the boot-time streams) counts as a sync tick: nothing is simulated until the client
+  has answered it, so a client that is still setting up cannot miss the start (the client listens before the
+  simulator starts, as the built-in simulator's app does).
+* From then on every sync tick waits for its answer, up to ``grace`` (:data:`STRICT_GRACE_S`, 10 s of wall time):
+  there is no streak to earn and no real-time pace to fall behind, so a slow client (a loaded machine) gets the
+  same ticks as a fast one. Ticks without the lockstep message (the warm-up, before the attitude streams start)
+  run without waiting and without reading.
+* A client that misses the grace, or whose lockstep stream stops for a simulated second once it has started, gets
+  real time (``idle_speed`` times) with a line on stderr, and is stepped again from its next answer.
+
 An answer acts from the next tick (4 ms later), in both modes: the physics of a tick runs while the client computes
 its answer, which is how PX4 takes setpoints (it applies what has arrived when its controllers next run; a v1.15
 SITL took 7–13 ms from telemetry to setpoint).
@@ -45,6 +58,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import sys
 import time
 from collections.abc import Callable
 
@@ -54,6 +68,7 @@ TICK_S = TICK_US * 1e-6
 MAX_LAG_S = 0.1
 LOCK_AFTER = 5
 DEFAULT_GRACE_S = 1.0
+STRICT_GRACE_S = 10.0
 TRYING_S = 0.5
 _SYNC_TIMEOUT_TICKS = TICK_HZ  # a stepping client's lockstep stream may pause for one simulated second
 _YIELD_TICKS = 25  # a stepping simulator lets other tasks run at least this often (in sync ticks)
@@ -94,11 +109,14 @@ class RealTimeClock:
 class LockstepClock:
     """Lockstep with a stepping client, real time otherwise (see the module docstring)."""
 
-    def __init__(self, grace: float = DEFAULT_GRACE_S, idle_speed: float = 1.0) -> None:
+    def __init__(self, grace: float = DEFAULT_GRACE_S, idle_speed: float = 1.0, *, strict: bool = False) -> None:
         if not grace > 0.0:
             raise ValueError(f"grace must be > 0, got {grace}")
         self.grace = grace
-        self.stepping = False
+        self.strict = strict
+        self.stepping = strict
+        self._synced = False  # strict: a sync tick has gone out since stepping began (the warm-up has none)
+        self._first = strict  # strict: the first tick waits for the client's first answer
         self._real_time = RealTimeClock(idle_speed)
         self._patient = idle_speed > 1.0
         self._answered_at = -math.inf
@@ -123,22 +141,26 @@ class LockstepClock:
 
     async def end_tick(self, sync: bool) -> None:
         """Wait until the next tick may start; ``sync``: this tick's telemetry had the lockstep message."""
+        sync, self._first = sync or self._first, False
         self._awaiting, self._answered = sync, False
         self._since_sync = 0 if sync else self._since_sync + 1
         try:
             if self.stepping:
                 if sync:
+                    self._synced = True
                     await self._wait_answer()
-                elif self._since_sync > _SYNC_TIMEOUT_TICKS:
-                    self._stop_stepping()
+                elif self._since_sync > _SYNC_TIMEOUT_TICKS and (self._synced or not self.strict):
+                    self._stop_stepping("its lockstep stream stopped for a simulated second")
+                elif self.strict and self._since_sync % _YIELD_TICKS == 0:
+                    await asyncio.sleep(0)  # a long warm-up still lets the parent watch and the GCS link run
             else:
                 await self._real_time.end_tick(sync)
                 if sync and self._patient and not self._answered and self._trying():
                     await self._wait(TICK_S)
                 if sync:
                     self._streak = self._streak + 1 if self._answered else 0
-                    if self._streak >= LOCK_AFTER:
-                        self.stepping = True
+                    if self._streak >= (1 if self.strict else LOCK_AFTER):
+                        self.stepping, self._synced = True, False
         finally:
             self._awaiting = False
 
@@ -158,7 +180,7 @@ class LockstepClock:
         self._since_yield = 0
         await self._wait(self.grace)
         if not self._answered:
-            self._stop_stepping()
+            self._stop_stepping(f"no answer for {self.grace:g} s")
 
     def _trying(self) -> bool:
         """The client has answered lately: it means to step."""
@@ -175,10 +197,12 @@ class LockstepClock:
             timer.cancel()
             self._waiter = None
 
-    def _stop_stepping(self) -> None:
+    def _stop_stepping(self, why: str) -> None:
         self.stepping = False
         self._streak = 0
         self._real_time.restart()
+        if self.strict:  # the flight is no longer the same for the same seed: say so
+            print(f"sitl-stub: lockstep: {why}: real time until the client answers again", file=sys.stderr)
 
 
 def _nothing() -> bool:
@@ -194,13 +218,16 @@ Clock = RealTimeClock | LockstepClock
 
 
 def make_clock(speed: float | str, grace: float = DEFAULT_GRACE_S, idle_speed: float = 1.0) -> Clock:
-    """The clock for ``--speed``: ``"max"`` is lockstep (``idle_speed`` times real time while no client steps), a
-    number > 0 a real-time factor."""
+    """The clock for ``--speed``: ``"max"`` is lockstep (``idle_speed`` times real time while no client steps),
+    ``"lockstep"`` strict lockstep (``grace`` at least :data:`STRICT_GRACE_S`), a number > 0 a real-time factor."""
     if isinstance(speed, str):
-        if speed.strip().lower() == "max":
+        word = speed.strip().lower()
+        if word == "max":
             return LockstepClock(grace, idle_speed)
+        if word == "lockstep":
+            return LockstepClock(max(grace, STRICT_GRACE_S), idle_speed, strict=True)
         try:
             speed = float(speed)
         except ValueError:
-            raise ValueError(f"speed must be a number > 0 or 'max', got {speed!r}") from None
+            raise ValueError(f"speed must be a number > 0, 'max' or 'lockstep', got {speed!r}") from None
     return RealTimeClock(float(speed))

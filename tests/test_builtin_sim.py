@@ -18,7 +18,7 @@ import pytest
 from flight_helpers import PLANS, offboard_command, wait_for_line
 from test_stub_orphans import EXIT_WITHIN_S, gone_within, killed_at_exit
 
-from offboard.builtin_sim import IDLE_SPEED, BuiltinSimulator
+from offboard.builtin_sim import BuiltinSimulator
 from sitl_stub import cli
 
 pytestmark = [
@@ -71,7 +71,11 @@ def test_the_builtin_simulator_dies_with_a_killed_offboard_fly(tmp_path):
         app.stderr.close()
 
 
-def test_the_builtin_simulator_asks_for_the_idle_speed_in_lockstep_only():
-    assert BuiltinSimulator(14540, speed="max").args[-2:] == ["--idle-speed", IDLE_SPEED]
-    assert "--idle-speed" not in BuiltinSimulator(14540, speed="1").args
+def test_the_app_at_max_speed_runs_the_builtin_simulator_in_strict_lockstep():
+    def speed(args: list[str]) -> str:
+        return args[args.index("--speed") + 1]
+
+    assert speed(BuiltinSimulator(14540, speed="max").args) == "lockstep"
+    assert speed(BuiltinSimulator(14540, speed="1").args) == "1"
+    assert cli.build_parser().parse_args(["--speed", "lockstep"]).speed == "lockstep"
     assert cli.build_parser().parse_args(["--speed", "max", "--idle-speed", "5"]).idle_speed == 5.0

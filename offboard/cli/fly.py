@@ -7,32 +7,27 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
-import dataclasses
 import json
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from offboard.builtin_sim import BuiltinSimulator, SimulatorError
+from offboard.builtin_sim import SimulatorError
 from offboard.cli import UserError
-from offboard.flight.sequence import ARMABLE_TIMEOUT_S, Flight, FlightError, FlightOptions, FlightResult, connect
+from offboard.flight.sequence import ARMABLE_TIMEOUT_S, FlightError, FlightOptions, FlightResult
+from offboard.flight.session import FlightSetup, SimulatorOptions, fly_plan
 from offboard.flight.status import Status
 from offboard.link.forward import ForwardCounters
 from offboard.link.signing import parse_key_hex, read_key_file
-from offboard.link.transport import LinkError, MavlinkLink
+from offboard.link.transport import LinkError
 from offboard.link.url import AnyUrl, SerialUrl, parse_link_url
 from offboard.log.reader import open_log
-from offboard.log.recorder import Recorder
-from offboard.log.schema import EventKind
 from offboard.log.summary import summarize
 from offboard.log.table import summary_table
 from offboard.plan.feasibility import check_plan
 from offboard.plan.load import load_plan
 from offboard.plan.model import Plan
-from offboard.vehicle import Vehicle
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -126,13 +121,9 @@ def run(args: argparse.Namespace) -> int:
         if url in forward[:i]:
             raise UserError(f"--forward {url} is given twice")
     link_options = _link_options(_sysid(args.sysid) if instance is None else instance + 1, forward)
-    simulator = {
-        "speed": args.speed,
-        "seed": args.seed,
-        "vehicle": args.vehicle,
-        "instance": instance,
-        "perfect_state": args.perfect_state,
-    }
+    simulator = SimulatorOptions(
+        speed=args.speed, seed=args.seed, vehicle=args.vehicle, instance=instance, perfect_state=args.perfect_state
+    )
     if args.vehicle is not None:
         _check_vehicle(args.vehicle)
     if not args.armable_timeout > 0:
@@ -145,10 +136,27 @@ def run(args: argparse.Namespace) -> int:
         log_path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{log_path}: cannot create its folder: {exc.strerror or exc}") from None
-    options = FlightOptions(output=args.output, armable_timeout_s=args.armable_timeout)
+    setup = FlightSetup(
+        connect=args.connect,
+        simulator=simulator,
+        options=FlightOptions(output=args.output, armable_timeout_s=args.armable_timeout),
+        signing_key=signing_key,
+        link_options=link_options,
+        interrupts=True,
+    )
     forwarded: dict[str, ForwardCounters] = {}
+    live = _LiveLine() if sys.stderr.isatty() else None
+    flying = fly_plan(
+        plan,
+        log_path,
+        setup,
+        plan_file=args.plan,
+        progress=live.event if live else _progress,
+        status=live,
+        forwarded=forwarded,
+    )
     try:
-        result = asyncio.run(_fly(plan, args, log_path, options, signing_key, link_options, simulator, forwarded))
+        result = asyncio.run(flying)
     except (FlightError, SimulatorError, LinkError) as exc:  # the flight failed; its log (if any) is summarised below
         print(f"offboard: {exc}", file=sys.stderr)
         result = FlightResult(False, str(exc))
@@ -237,73 +245,6 @@ def _load(path: str) -> Plan:
         extra = f" (and {len(check.violations) - 1} more; see offboard plan check)" if len(check.violations) > 1 else ""
         raise UserError(f"{path}: refused before flight: {check.violations[0]}{extra}")
     return plan
-
-
-async def _fly(
-    plan: Plan,
-    args: argparse.Namespace,
-    log_path: Path,
-    options: FlightOptions,
-    signing_key: bytes | None,
-    link_options: dict[str, Any],
-    simulator: dict[str, Any],
-    forwarded: dict[str, ForwardCounters],
-) -> FlightResult:
-    """Fly ``plan`` (on the built-in simulator started with ``simulator``'s options unless ``--connect`` is given);
-    ``forwarded`` gets each forward endpoint's live counters, final once the link is closed (what the vehicle
-    sends while the simulator stops is still relayed, and counted)."""
-    settings = {
-        "vehicle": dataclasses.asdict(plan.vehicle),
-        "controller": dataclasses.asdict(plan.controller),
-        "limits": dataclasses.asdict(plan.limits),
-    }
-    with Recorder(log_path, plan=plan.name, plan_file=args.plan, settings=settings) as recorder:
-        async with contextlib.AsyncExitStack() as stack:
-            if args.connect is not None:
-                link, vehicle = await connect(args.connect, recorder, signing_key=signing_key, **link_options)
-                stack.push_async_callback(link.close)
-            else:
-                link, vehicle = await _builtin(recorder, stack, signing_key, link_options, simulator)
-            forwarded.update({str(f.url): f.counters for f in link.forwards})
-            live = _LiveLine() if sys.stderr.isatty() else None
-            flight = Flight(plan, vehicle, recorder, options, progress=live.event if live else _progress, status=live)
-            loop = asyncio.get_running_loop()
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, flight.interrupt)
-            try:
-                return await flight.run()
-            finally:
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
-                vehicle.close()
-                recorder.event(
-                    EventKind.COUNTERS,
-                    "what the link and the telemetry counted",
-                    link=link.counters.as_dict(),
-                    telemetry=vehicle.telemetry.counters.as_dict(),
-                )
-
-
-async def _builtin(
-    recorder: Recorder,
-    stack: contextlib.AsyncExitStack,
-    signing_key: bytes | None,
-    link_options: dict[str, Any],
-    simulator: dict[str, Any],
-) -> tuple[MavlinkLink, Vehicle]:
-    """Listen on a free loopback port first, then start the simulator sending there, as PX4 sends to 14540.
-    ``simulator`` holds :class:`BuiltinSimulator`'s options (speed, seed, vehicle, instance, perfect_state)."""
-    link = MavlinkLink("udpin://127.0.0.1:0", on_frame=recorder.frame, signing_key=signing_key, **link_options)
-    await link.start()
-    stack.push_async_callback(link.close)
-    sim = BuiltinSimulator(link.local_address[1], signing_key=signing_key, **simulator)
-    await sim.start()
-    stack.push_async_callback(sim.stop)
-    try:
-        await link.wait_autopilot(10.0)
-    except (TimeoutError, LinkError):
-        raise FlightError("the built-in simulator started but sent no heartbeat within 10 s") from None
-    return link, Vehicle(link)
 
 
 def _progress(line: str) -> None:

@@ -126,6 +126,7 @@ class Flight:
         samples = self.vehicle.telemetry.samples()
         pump_task = asyncio.create_task(self._pump(samples), name="offboard control loop")
         watch_task = asyncio.create_task(self._watch_vehicle(), name="offboard vehicle events")
+        self.vehicle.link.start_stepping()  # a lockstep simulator's first tick waits for the flight to listen
         try:
             return await self._sequence()
         except (CommandRefused, CommandTimeout, VehicleTimeout, LinkError) as exc:

@@ -58,6 +58,7 @@ from pymavlink.dialects.v20.common import MAVLink_message
 
 from offboard.link.forward import Forward
 from offboard.link.framing import FrameStream, deframe
+from offboard.link.lockstep import NOOP_TYPE_MASK, Stepper
 from offboard.link.ports import Address, Handlers, LinkError, make_port
 from offboard.link.signing import Check, MessageSigning
 from offboard.link.url import AnyUrl, parse_link_url
@@ -148,6 +149,8 @@ class MavlinkLink:
     autopilot with that system id among several on the link (default: the first one heard). ``forward``: URLs of
     ground stations to relay (:mod:`offboard.link.forward`). ``clock`` (monotonic seconds) stamps every frame and
     message and drives heartbeats and link loss; tests inject one and call :meth:`poll` after moving it.
+    ``lockstep``: the autopilot is a strict-lockstep simulator, stepped as :mod:`offboard.link.lockstep` says once
+    :meth:`start_stepping` is called.
     """
 
     def __init__(
@@ -163,6 +166,7 @@ class MavlinkLink:
         link_timeout: float = LINK_TIMEOUT_S,
         on_frame: Callable[[Frame], None] | None = None,
         signing_key: bytes | None = None,
+        lockstep: bool = False,
     ) -> None:
         if autopilot_system_id is not None and not 1 <= autopilot_system_id <= 255:
             raise ValueError(f"autopilot_system_id {autopilot_system_id} is not 1-255")
@@ -197,6 +201,9 @@ class MavlinkLink:
         self._connected = False
         self._last_heard = -float("inf")
         self._next_heartbeat = -float("inf")
+        self._stepper = Stepper(self._handle_datagram, self._transmit, self._noop_setpoint) if lockstep else None
+        if self._stepper is not None:
+            self._handlers.append(self._stepper.on_messages)
 
     # -- lifecycle -------------------------------------------------------------------------------------------
 
@@ -313,9 +320,31 @@ class MavlinkLink:
 
     # -- sending -------------------------------------------------------------------------------------------------
 
+    def start_stepping(self) -> None:
+        """With ``lockstep``: the app is ready to step the simulator (:class:`~offboard.link.lockstep.Stepper`);
+        otherwise nothing."""
+        if self._stepper is not None:
+            self._stepper.start()
+
     def send(self, msg: MAVLink_message) -> float:
         """Pack ``msg`` from our sysid/compid and send it to the peer; returns the send time (link clock). A byte
-        stream that is backed up drops it (``send_dropped``)."""
+        stream that is backed up drops it (``send_dropped``). With ``lockstep`` a SET_ATTITUDE_TARGET goes out as
+        the answer to the tick it is for, once the app has done everything else that tick caused."""
+        if self._stepper is not None and self._stepper.hold(msg):
+            if self.peer_address is None:
+                raise NoPeerError(f"no autopilot has spoken on {self.url} yet: nothing to send to")
+            return self._clock()
+        return self._transmit(msg)
+
+    def _noop_setpoint(self) -> MAVLink_message | None:
+        autopilot = self._autopilot
+        if autopilot is None:
+            return None
+        return self.codec.set_attitude_target_encode(
+            0, autopilot.system_id, autopilot.component_id, NOOP_TYPE_MASK, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
+        )
+
+    def _transmit(self, msg: MAVLink_message) -> float:
         peer = self.peer_address
         if peer is None:
             if self._port.stream:
@@ -368,7 +397,14 @@ class MavlinkLink:
 
     def handle_datagram(self, data: bytes, address: Address) -> None:
         """Take one datagram (on a byte stream: one read) as if it had just arrived from ``address`` (what the port
-        calls); never raises for anything in ``data``."""
+        calls); never raises for anything in ``data``. With ``lockstep``, in turn, once the app is done with the
+        ones before it."""
+        if self._stepper is not None:
+            self._stepper.arrive(data, address)
+        else:
+            self._handle_datagram(data, address)
+
+    def _handle_datagram(self, data: bytes, address: Address) -> None:
         now = self._clock()
         c = self.counters
         c.datagrams_in += 1

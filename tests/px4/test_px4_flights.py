@@ -186,9 +186,10 @@ def fly_and_gate(
 ) -> dict[str, Any]:
     """Fly ``plan`` to completion on a fresh PX4 (the tier's, or ``stock``), merge PX4's ULog, report both figures
     and hold them to ``gate``. Flown once more on a fresh PX4 if PX4's estimate lost its heading in flight
-    (:data:`HEADING_LOST_RAD`) or the first flight missed a gate: PX4's estimate differs from one boot to the next
-    (the hover's height estimate alone spread 0.48-0.85 m from the truth over five boots), and the second flight is
-    held to the gate. The report shows both. The flight's summary."""
+    (:data:`HEADING_LOST_RAD`), or the first flight missed a gate or did not complete: PX4's estimate differs from one
+    boot to the next (the hover's height estimate alone spread 0.48-0.85 m from the truth over five boots; once in CI
+    stock EKF2's height estimate left the hover 1 m below its reference and the app's hover-thrust check stopped it),
+    and the second flight is held to the gate and must complete. The report shows both. The flight's summary."""
     tmp_path.mkdir(exist_ok=True)
     for attempt in (1, 2):
         folder = tmp_path / f"attempt{attempt}"
@@ -199,6 +200,9 @@ def fly_and_gate(
             lost = heading_lost(flight.log) if flight.log.exists() else None
             if lost is not None and attempt == 1:
                 report("flown again", f"PX4's estimate reset its heading by {math.degrees(lost):.0f}° in flight")
+                continue
+            if flight.returncode != 0 and attempt == 1:
+                report("flown again", f"the first flight did not complete: {_last_line(flight)}")
                 continue
             check_flight(flight, px4)
             truth = truth_summary(px4, flight, folder)
@@ -214,6 +218,13 @@ def fly_and_gate(
         report("flown again", f"the first flight missed its gate: {missed}")
     assert not missed, missed
     return s
+
+
+def _last_line(flight: PxFlight) -> str:
+    """What the app said last about a flight that failed (its NOT completed line, or its last error)."""
+    lines = [line for line in (flight.stdout + "\n" + flight.stderr).splitlines() if line.strip()]
+    ended = [line for line in lines if line.startswith("NOT completed")]
+    return (ended or lines or [f"exit {flight.returncode}"])[-1]
 
 
 def _missed(gate: Gate, summary: dict[str, Any], truth: dict[str, Any]) -> str:
