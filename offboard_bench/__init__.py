@@ -16,6 +16,11 @@ time or the highest rate: on a shared machine the best repeat is the least distu
 - ``fast_flight_realtime_factor``: a plan flown by ``python -m offboard fly PLAN --speed max`` against the built-in
   simulator in lockstep, vehicle seconds over wall seconds of the *flying part*
   (:func:`~offboard_bench.report.flying_part`).
+- ``whole_flight_realtime_factor``: the whole ``offboard fly PLAN --speed max`` command (circle.toml in a full run),
+  start to exit, against the flight's vehicle seconds: imports, the simulator's start, the waits for the pre-arm
+  checks and the settled estimate, the flight, AUTO.LAND, the summary (:func:`~offboard_bench.flights.whole_flight`).
+- ``campaign_flight_realtime_factor``: the same plan flown as a campaign's worker flies it, with the app already
+  loaded (:func:`~offboard_bench.flights.campaign_flight`).
 - ``loop_latency_ms``: the flight summary's telemetry receipt -> setpoint send percentiles, for a short plan flown in
   real time (``--speed 1``, 250 Hz).
 - ``mcap_write_msgs_per_s``: messages per second of :class:`~offboard.log.recorder.Recorder` fed control steps as
@@ -26,7 +31,9 @@ time or the highest rate: on a shared machine the best repeat is the least distu
 - ``peak_rss_mb``: peak resident set (MiB) of the fast flight's ``offboard fly`` process (``ru_maxrss``, see
   :func:`~offboard_bench.flights.fly`).
 - With RotorPy installed, the same kind of work in RotorPy (``rotorpy_se3_update_us``, ``rotorpy_sim_realtime_factor``)
-  and the ratios ``controller_speedup_vs_rotorpy`` and ``fast_flight_speedup_vs_rotorpy``; otherwise these are None.
+  and the ratios ``controller_speedup_vs_rotorpy``, ``fast_flight_speedup_vs_rotorpy``,
+  ``whole_flight_speedup_vs_rotorpy`` and ``campaign_flight_speedup_vs_rotorpy`` (each flight paired with the RotorPy
+  run after it); otherwise these are None.
 
 Modules: :mod:`~offboard_bench.report` (pure: statistics, the flight figures from a log's records, the result
 document and its table), :mod:`~offboard_bench.measure` (in-process measurements, clocks only),

@@ -1,13 +1,16 @@
 """The bench's flights: the real ``offboard fly`` in a child process against the built-in simulator, its peak RSS,
-and the plans it flies (a short generated plan, and the helix shipped with this package)."""
+a flight as a campaign's worker flies it (in this process, which has the app loaded already), and the plans they
+fly (a short generated plan, and the helix and the circle shipped with this package)."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import os
 import signal
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
@@ -26,6 +29,12 @@ def helix_plan() -> str:
     """The text of ``flightplans/helix.toml`` (the fast flight of a full run), read as this package's data so that
     an installed wheel has it too (in a checkout ``offboard_bench/helix.toml`` is a link to the sample plan)."""
     return files("offboard_bench").joinpath("helix.toml").read_text()
+
+
+def circle_plan() -> str:
+    """The text of ``flightplans/circle.toml`` (the whole flight and the campaign flight of a full run), as
+    :func:`helix_plan`."""
+    return files("offboard_bench").joinpath("circle.toml").read_text()
 
 
 def short_plan(hold_s: float) -> str:
@@ -104,6 +113,33 @@ def _outcome(output: str) -> str:
         if ends:
             return ends[-1]
     return lines[-1] if lines else "no output"
+
+
+def whole_flight(plan: Path, folder: Path, name: str, timeout_s: float) -> FlyingPart:
+    """``offboard fly PLAN --speed max`` from the command's start to its exit (a fresh interpreter, the built-in
+    simulator started, the whole flight from boot to disarm, the summary): the flight's vehicle seconds and the
+    command's wall seconds."""
+    started = time.perf_counter()
+    run = fly(plan, "max", folder, name, timeout_s)
+    return FlyingPart(run.summary["vehicle_time_s"], time.perf_counter() - started)
+
+
+def campaign_flight(plan: Path, folder: Path, name: str) -> FlyingPart:
+    """One flight as a campaign's worker flies it: the app already loaded in this process, the built-in simulator
+    started for the flight (strict lockstep over loopback UDP), the whole flight, the log summarised. Vehicle and
+    wall seconds; BenchError unless it completes."""
+    from offboard.flight.session import FlightSetup, SimulatorOptions, fly_plan
+    from offboard.log.summary import summarize
+    from offboard.plan.load import load_plan
+
+    log = folder / f"{name}.mcap"
+    started = time.perf_counter()
+    result = asyncio.run(fly_plan(load_plan(plan), log, FlightSetup(simulator=SimulatorOptions(speed="max"))))
+    summary = summarize(open_log(log))
+    wall = time.perf_counter() - started
+    if not result.completed:
+        raise BenchError(f"a campaign flight of {plan.name} failed: {result.reason}")
+    return FlyingPart(summary["vehicle_time_s"], wall)
 
 
 def fast_flight(run: FlightRun) -> FlyingPart:

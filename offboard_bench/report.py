@@ -101,6 +101,8 @@ ROWS: tuple[Row, ...] = (
     Row("reference_step_us", "reference step (minimum-snap sample)", "µs", 2),
     Row("stub_physics_steps_per_s", "stub physics (Plant.advance, 1 kHz)", "steps/s", 0),
     Row("fast_flight_realtime_factor", "fast flight, lockstep (flying part)", "× real time", 2),
+    Row("whole_flight_realtime_factor", "whole flight, start to exit (offboard fly)", "× real time", 2),
+    Row("campaign_flight_realtime_factor", "campaign flight (worker, app loaded)", "× real time", 2),
     Row("peak_rss_mb", "peak RSS of the fast flight's app", "MiB", 1),
     Row("mcap_write_msgs_per_s", "MCAP write (Recorder, open to close)", "msgs/s", 0),
     Row("recorder_us_per_step", "Recorder per control step (open to close)", "µs", 1),
@@ -110,6 +112,8 @@ ROWS: tuple[Row, ...] = (
     Row("rotorpy_sim_realtime_factor", "RotorPy simulator (250 Hz)", "× real time", 2),
     Row("controller_speedup_vs_rotorpy", "controller speed-up vs RotorPy", "×", 1),
     Row("fast_flight_speedup_vs_rotorpy", "fast flight speed-up vs RotorPy sim", "×", 1),
+    Row("whole_flight_speedup_vs_rotorpy", "whole flight speed-up vs RotorPy sim", "×", 1),
+    Row("campaign_flight_speedup_vs_rotorpy", "campaign flight speed-up vs RotorPy sim", "×", 1),
 )
 LATENCY_KEYS = ("p50", "p99", "max")
 
@@ -141,6 +145,10 @@ TARGETS: tuple[Target, ...] = (
     Target("recorder_us_per_step", 40.0, at_most=True),
     Target("mcap_write_msgs_per_controller_step", 1.7, at_most=False),
     Target("replay_msgs_per_s", 150_000.0, at_most=False),
+    Target("whole_flight_realtime_factor", 10.0, at_most=False),
+    Target("campaign_flight_realtime_factor", 25.0, at_most=False),
+    Target("whole_flight_speedup_vs_rotorpy", 6.0, at_most=False),
+    Target("campaign_flight_speedup_vs_rotorpy", 15.0, at_most=False),
 )
 
 

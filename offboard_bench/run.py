@@ -14,7 +14,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from offboard_bench.flights import fast_flight, fly, helix_plan, short_plan
+from offboard_bench.flights import (
+    campaign_flight,
+    circle_plan,
+    fast_flight,
+    fly,
+    helix_plan,
+    short_plan,
+    whole_flight,
+)
 from offboard_bench.measure import (
     attitude_command,
     controller_step,
@@ -167,6 +175,26 @@ def run_bench(settings: Settings, progress: Progress = lambda _line: None) -> di
             figures["rotorpy_sim_realtime_factor"] = Figure.of(sim_factors, higher_is_better=True)
             figures["fast_flight_speedup_vs_rotorpy"] = paired_ratio(factors, sim_factors, higher_is_better=True)
 
+        if s.quick:
+            whole_plan, whole_label = short, plan_label
+        else:
+            whole_plan, whole_label = folder / "circle.toml", "circle (flightplans/circle.toml)"
+            whole_plan.write_text(circle_plan())
+        wholes, campaigns, sim_pairs = [], [], []
+        for i in range(s.fast_flights):
+            progress(f"whole flight {i + 1}/{s.fast_flights}: offboard fly {whole_label} --speed max")
+            wholes.append(whole_flight(whole_plan, folder, f"whole-{i}", s.flight_timeout_s).realtime_factor)
+            progress(f"campaign flight {i + 1}/{s.fast_flights}: {whole_label}")
+            campaigns.append(campaign_flight(whole_plan, folder, f"campaign-{i}").realtime_factor)
+            if rotorpy is not None:
+                progress(f"RotorPy simulator {i + 1}/{s.fast_flights} (beside the whole and campaign flights)")
+                sim_pairs.append(rotorpy_sim_realtime_factor(s.rotorpy_sim_s))
+        figures["whole_flight_realtime_factor"] = Figure.of(wholes, higher_is_better=True)
+        figures["campaign_flight_realtime_factor"] = Figure.of(campaigns, higher_is_better=True)
+        if sim_pairs:
+            figures["whole_flight_speedup_vs_rotorpy"] = paired_ratio(wholes, sim_pairs, higher_is_better=True)
+            figures["campaign_flight_speedup_vs_rotorpy"] = paired_ratio(campaigns, sim_pairs, higher_is_better=True)
+
         progress("latency flight in real time")
         latency_plan = folder / "latency.toml"
         latency_plan.write_text(short_plan(s.latency_hold_s))
@@ -182,6 +210,7 @@ def run_bench(settings: Settings, progress: Progress = lambda _line: None) -> di
         "fast_flights": s.fast_flights,
         "fast_flight_vehicle_s": statistics.median(p.vehicle_s for p in parts),
         "fast_flight_wall_s": statistics.median(p.wall_s for p in parts),
+        "whole_flight_plan": whole_label,
         "latency_flight_s": latency["vehicle_time_s"],
         "latency_setpoints": latency["setpoints_sent"],
         "rotorpy": rotorpy,

@@ -33,9 +33,10 @@ the start. A simulator that falls behind catches up, but never by more than :dat
 **Strict lockstep** (``--speed lockstep``, what ``offboard fly --speed max`` starts): the client steps every sync
 tick from the very first one, so the same seed gives the same flight, bit for bit, however loaded the machine is.
 
-* The first tick (HEARTBEAT and the boot-time streams) counts as a sync tick: nothing is simulated until the client
-  has answered it, so a client that is still setting up cannot miss the start (the client listens before the
-  simulator starts, as the built-in simulator's app does).
+* The first tick whose telemetry leaves the socket (tick 0; with downlink latency, the tick that releases it)
+  counts as a sync tick: nothing more is simulated until the client has answered it, so a client that is still
+  setting up cannot miss the start (the client listens before the simulator starts, as the app does with its
+  built-in simulator).
 * From then on every sync tick waits for its answer, up to ``grace`` (:data:`STRICT_GRACE_S`, 10 s of wall time):
   there is no streak to earn and no real-time pace to fall behind, so a slow client (a loaded machine) gets the
   same ticks as a fast one. Ticks without the lockstep message (the warm-up, before the attitude streams start)
@@ -94,7 +95,7 @@ class RealTimeClock:
         """Pace from now on, as if the simulation started now."""
         self._anchor = None
 
-    async def end_tick(self, sync: bool) -> None:
+    async def end_tick(self, sync: int) -> None:
         """Wait until the next tick is due."""
         now = time.monotonic()
         if self._anchor is None:
@@ -123,32 +124,51 @@ class LockstepClock:
         self._streak = 0
         self._awaiting = False
         self._answered = False
+        self._owed = 0  # strict: sync datagrams sent that the client has not answered yet
         self._since_sync = 0
         self._since_yield = 0
         self._waiter: asyncio.Future[None] | None = None
         self.poll: Callable[[], bool] = _nothing
         """Handles one waiting datagram if there is one (the endpoint's): answers that have already arrived are
         taken without a trip through the event loop."""
+        self.sent_any: Callable[[], bool] = _always
+        """Whether any telemetry has left the socket yet (the endpoint's): strict lockstep's first hold waits
+        for it."""
 
     def answer(self) -> None:
         """A SET_ATTITUDE_TARGET addressed to the vehicle arrived."""
         self._answered_at = time.monotonic()
-        if self._awaiting and not self._answered:
-            self._answered = True
-            waiter = self._waiter
-            if waiter is not None and not waiter.done():
-                waiter.set_result(None)
+        if self.strict and self.stepping:
+            self._owed -= 1
+            if self._owed > 0:
+                return
+        elif not self._awaiting or self._answered:
+            return
+        self._answered = True
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(None)
 
-    async def end_tick(self, sync: bool) -> None:
-        """Wait until the next tick may start; ``sync``: this tick's telemetry had the lockstep message."""
-        sync, self._first = sync or self._first, False
-        self._awaiting, self._answered = sync, False
+    async def end_tick(self, sync: int) -> None:
+        """Wait until the next tick may start; ``sync``: how many datagrams with the lockstep message this tick sent
+        (more than one when a jittery downlink releases several at once; strict lockstep waits for an answer to
+        each, other modes for one)."""
+        if self._first and self.sent_any():
+            sync, self._first = max(sync, 1), False
         self._since_sync = 0 if sync else self._since_sync + 1
+        if self.strict and self.stepping:
+            self._owed += sync
+            self._answered = self._owed <= 0  # answered already (two datagrams out, both answered by now)
+        else:
+            self._answered = False
+        self._awaiting = bool(sync)
         try:
             if self.stepping:
-                if sync:
+                if sync and not self._answered:
                     self._synced = True
                     await self._wait_answer()
+                elif sync:
+                    self._synced = True
                 elif self._since_sync > _SYNC_TIMEOUT_TICKS and (self._synced or not self.strict):
                     self._stop_stepping("its lockstep stream stopped for a simulated second")
                 elif self.strict and self._since_sync % _YIELD_TICKS == 0:
@@ -160,7 +180,7 @@ class LockstepClock:
                 if sync:
                     self._streak = self._streak + 1 if self._answered else 0
                     if self._streak >= (1 if self.strict else LOCK_AFTER):
-                        self.stepping, self._synced = True, False
+                        self.stepping, self._synced, self._owed = True, False, 0
         finally:
             self._awaiting = False
 
@@ -199,7 +219,7 @@ class LockstepClock:
 
     def _stop_stepping(self, why: str) -> None:
         self.stepping = False
-        self._streak = 0
+        self._streak = self._owed = 0
         self._real_time.restart()
         if self.strict:  # the flight is no longer the same for the same seed: say so
             print(f"sitl-stub: lockstep: {why}: real time until the client answers again", file=sys.stderr)
@@ -207,6 +227,10 @@ class LockstepClock:
 
 def _nothing() -> bool:
     return False
+
+
+def _always() -> bool:
+    return True
 
 
 def _expire(waiter: asyncio.Future[None]) -> None:

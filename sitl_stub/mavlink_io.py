@@ -165,7 +165,7 @@ class Endpoint(asyncio.DatagramProtocol):
             self._uplink = uplink if faults.uplink.active else None
             self._downlink = downlink if faults.downlink.active else None
         self._marks: dict[bytes, None] = {}  # marked datagrams inside the faulty downlink
-        self._marked_out = False
+        self._marked_out = 0
         self._transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
 
@@ -214,9 +214,10 @@ class Endpoint(asyncio.DatagramProtocol):
         if self._downlink is not None:
             self._flush(now + _CLOCK_SLACK)
 
-    def take_marked(self) -> bool:
-        """Whether a datagram sent with ``mark=True`` has left the socket, unchanged, since the last call."""
-        marked, self._marked_out = self._marked_out, False
+    def take_marked(self) -> int:
+        """How many datagrams sent with ``mark=True`` have left the socket, unchanged, since the last call (a
+        jittery downlink may release two at once)."""
+        marked, self._marked_out = self._marked_out, 0
         return marked
 
     @property
@@ -339,7 +340,7 @@ class Endpoint(asyncio.DatagramProtocol):
         if downlink is None:
             for data in datagrams:
                 self._sendto(data)
-            self._marked_out = self._marked_out or (mark and bool(datagrams))
+            self._marked_out += mark and bool(datagrams)
             return
         now = self._clock()
         if mark and datagrams:
@@ -359,7 +360,7 @@ class Endpoint(asyncio.DatagramProtocol):
         for data in downlink.due(now):
             if marks and data in marks:
                 del marks[data]
-                self._marked_out = True
+                self._marked_out += 1
             self._sendto(data)
         if marks and not downlink.pending:
             marks.clear()  # marked datagrams the link lost

@@ -301,6 +301,7 @@ class Simulator:
                 raise
         if isinstance(self._clock, LockstepClock):
             self._clock.poll = self._endpoint.poll
+            self._clock.sent_any = lambda: self._endpoint.counters.datagrams_out > 0
         self._task = asyncio.get_running_loop().create_task(self._run(), name="sitl-stub")
 
     async def _open(self, link: _Link, port: int) -> None:
@@ -412,9 +413,9 @@ class Simulator:
     def _sim_time(self) -> float:
         return self._time_us * 1e-6
 
-    def _tick(self) -> bool:
-        """One control tick; returns whether telemetry carrying the lockstep message left the socket (with downlink
-        faults, a tick other than the one that sent it, or none)."""
+    def _tick(self) -> int:
+        """One control tick; returns how many datagrams carrying the lockstep message left the socket (with downlink
+        faults, at a tick other than the one that sent them, or none)."""
         now_us = self._time_us
         plant = self._plant
         endpoint = self._endpoint

@@ -16,6 +16,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.link.lockstep import NOOP_TYPE_MASK
 from offboard.log.reader import open_log
 from offboard.log.schema import MAVLINK_OUT, EventKind, EventRecord
 
@@ -186,13 +187,21 @@ def command_mode(gcs: socket.socket, to: tuple[str, int], main: int, sub: int, t
     gcs.sendto(msg.pack(link), to)
 
 
+def is_lockstep_answer(msg: mavlink.MAVLink_message) -> bool:
+    """A SET_ATTITUDE_TARGET with every field ignored: how the app steps its built-in simulator at ``--speed max``
+    when it has no setpoint to send (offboard/link/lockstep.py); neither PX4 nor the stub takes anything from it."""
+    return msg.get_type() == "SET_ATTITUDE_TARGET" and msg.type_mask == NOOP_TYPE_MASK
+
+
 def after_take_over(log: Path) -> tuple[EventRecord, list[mavlink.MAVLink_message]]:
-    """The take-over event and every message the app sent after it (from the exact bytes logged)."""
+    """The take-over event and every message the app sent after it (from the exact bytes logged), but its
+    heartbeats and its lockstep answers."""
     flight = open_log(log)
     event = next(r for r in flight.records() if isinstance(r, EventRecord) and r.kind == EventKind.HANDED_OVER)
     parser = mavlink.MAVLink(None)
     sent = []
     for record in flight.records(MAVLINK_OUT):
         if record.log_time_ns > event.log_time_ns:
-            sent.extend(m for m in parser.parse_buffer(record.data) or [] if m.get_type() != "HEARTBEAT")
+            messages = parser.parse_buffer(record.data) or []
+            sent.extend(m for m in messages if m.get_type() != "HEARTBEAT" and not is_lockstep_answer(m))
     return event, sent

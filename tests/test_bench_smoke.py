@@ -35,6 +35,8 @@ FIGURES = (
     "reference_step_us",
     "stub_physics_steps_per_s",
     "fast_flight_realtime_factor",
+    "whole_flight_realtime_factor",
+    "campaign_flight_realtime_factor",
     "mcap_write_msgs_per_s",
     "recorder_us_per_step",
     "mcap_write_msgs_per_controller_step",
@@ -52,6 +54,8 @@ ROTORPY_FIGURES = (
     "rotorpy_sim_realtime_factor",
     "controller_speedup_vs_rotorpy",
     "fast_flight_speedup_vs_rotorpy",
+    "whole_flight_speedup_vs_rotorpy",
+    "campaign_flight_speedup_vs_rotorpy",
 )
 HAVE_ROTORPY = importlib.util.find_spec("rotorpy") is not None
 

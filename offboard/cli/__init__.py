@@ -17,19 +17,23 @@ class UserError(OffboardError):
     """Bad input from the user: reported as one line on stderr with exit code 2, never a traceback."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser, with every command; given the ``argv`` it will parse, only the command named there (if one is):
+    a command's module imports what it runs, so ``offboard plan check`` does not load the flight's code."""
     from offboard import __version__
 
     parser = argparse.ArgumentParser(prog="offboard", description=__doc__)
     parser.add_argument("--version", action="version", version=f"offboard {__version__}")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMANDS:
+    chosen = next((a for a in argv or () if not a.startswith("-")), None)
+    for name in (chosen,) if chosen in COMMANDS else COMMANDS:
         importlib.import_module(f"offboard.cli.{name}").register(subparsers)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(argv).parse_args(argv)
     try:
         return int(args.func(args))
     except OffboardError as exc:  # every one-line error of every command, caught here once

@@ -50,6 +50,7 @@ LAND_TIMEOUT_S = 120.0
 _WARNING = 4  # MAV_SEVERITY_WARNING: this or worse is worth a line while waiting
 _TAKE_OVER_TEXTS_S = 3.0  # link-clock seconds of STATUSTEXT before a take-over that may say who or why
 _POSITIONS_KEPT = 2048  # samples: more than a settle window holds at 250 Hz
+_SETTLE_CHECK_EVERY = 10  # new position samples per settle test (a whole window's each time: 40 ms apart at 250 Hz)
 
 
 class FlightError(OffboardError):
@@ -112,6 +113,7 @@ class Flight:
         # Recent positions of the estimate, for the settle test before arming; the prestream starts once settled.
         self._positions: deque[PositionSample] = deque(maxlen=_POSITIONS_KEPT)
         self._settle_check = asyncio.Event()
+        self._new_positions = 0
         self._ready = False
         # Take-over watch: the mode the app expects (None when it expects nothing), whether the heartbeat has shown
         # it and arming since, and what happened once someone else took the vehicle.
@@ -338,7 +340,10 @@ class Flight:
         state = sample.state
         if not self._positions or self._positions[-1].t < sample.position_t:
             self._positions.append(PositionSample(sample.position_t, state.x, state.v))
-            self._settle_check.set()
+            self._new_positions += 1
+            if self._new_positions >= _SETTLE_CHECK_EVERY:
+                self._new_positions = 0
+                self._settle_check.set()
         if not self._ready:
             return
         if self._prestream_from is None:

@@ -60,14 +60,15 @@ async def fly_plan(
     log_path: Path,
     setup: FlightSetup,
     *,
-    plan_file: str = "",
+    plan_file: str | None = None,
     progress: Callable[[str], None] | None = None,
     status: Callable[[Status], None] | None = None,
     forwarded: dict[str, ForwardCounters] | None = None,
 ) -> FlightResult:
     """Fly ``plan`` as ``setup`` says, recorded to ``log_path``; ``forwarded`` gets each forward endpoint's live
     counters, final once the link is closed (what the vehicle sends while the simulator stops is still relayed, and
-    counted). FlightError, SimulatorError or LinkError when the flight cannot start."""
+    counted); ``plan_file`` is attached to the log as it is. FlightError, SimulatorError or LinkError when the
+    flight cannot start."""
     settings = {
         "vehicle": dataclasses.asdict(plan.vehicle),
         "controller": dataclasses.asdict(plan.controller),

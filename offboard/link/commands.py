@@ -122,7 +122,7 @@ class CommandSender:
                 sent_at = t if tries == 0 else sent_at
                 tries += 1
             try:
-                ack, rx_time = await asyncio.wait_for(
+                ack, rx_time = await self._link.wait_for(
                     queue.get(), self._in_progress_timeout if in_progress else self._timeout
                 )
             except TimeoutError:

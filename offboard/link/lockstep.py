@@ -13,16 +13,22 @@ the same flight, bit for bit, on any machine at any load, the app must therefore
   however many task switches it takes, is then done before the next datagram is looked at and before the tick's
   answer goes, so it happens at the same tick on a fast machine and a slow one;
 * start only once the flight is listening (:meth:`Stepper.start`): the simulator holds its first tick until the
-  first answer, so the first samples are never lost to a flight still being set up.
+  first answer, so the first samples are never lost to a flight still being set up;
+* keep its own clocks on the vehicle's: the app's HEARTBEAT goes out once a second of vehicle time, and a command's
+  retry (:meth:`Stepper.wait_for`) comes after its timeout in vehicle time, so on a lossy link the retries, too,
+  fall on the same ticks at any speed.
 
-A datagram is answered once however often it arrives (a duplicating link), by the ATTITUDE_QUATERNION's timestamp.
+A datagram is answered once however often it arrives (a duplicating link), and late ones too (a reordering link):
+each ATTITUDE_QUATERNION timestamp is a tick, answered once.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.dialects.v20.common import MAVLink_message
@@ -33,6 +39,10 @@ NOOP_TYPE_MASK = 0xFF
 """SET_ATTITUDE_TARGET ``type_mask`` with every field ignored: PX4 (and the stub) take no setpoint from it."""
 _MAX_HOPS = 64  # event-loop rounds a step waits for the loop to go quiet; a busy-looping task cannot stall it
 _ROUNDS_WITHOUT_READY = 8
+_TICKS_REMEMBERED = 256  # ATTITUDE_QUATERNION times kept to answer each once: far more than a link reorders
+WALL_CAP = 10.0
+"""A vehicle-time wait also ends after this many times its timeout of wall time (plus 1 s)."""
+T = TypeVar("T")
 _ATTITUDE_QUATERNION = "ATTITUDE_QUATERNION"
 
 
@@ -46,15 +56,21 @@ class Stepper:
         handle: Callable[[bytes, Address], None],
         send: Callable[[MAVLink_message], object],
         noop: Callable[[], MAVLink_message | None],
+        heartbeat: Callable[[], object],
     ) -> None:
         self._handle = handle
         self._send = send
         self._noop = noop
+        self._heartbeat = heartbeat
+        self._beat_s = -1  # the vehicle second of the last HEARTBEAT sent
+        self._timers: list[tuple[int, asyncio.Future[None]]] = []  # (vehicle ms, expiry) of waits in progress
         self._started = False
         self._inbox: deque[tuple[bytes, Address]] = deque()
         self._due = 0  # ticks (datagrams with a new ATTITUDE_QUATERNION) not answered yet
         self._held: MAVLink_message | None = None  # the control loop's setpoint, to be the next answer
-        self._last_ms = -1
+        self._last_ms = -1  # the vehicle clock: the newest ATTITUDE_QUATERNION's time
+        self._answered: set[int] = set()  # the ticks (ATTITUDE_QUATERNION times) seen lately, answered or due
+        self._answered_order: deque[int] = deque()
         self._scheduled = False
         self._hops = 0
 
@@ -66,7 +82,13 @@ class Stepper:
             self._schedule()
 
     def arrive(self, data: bytes, address: Address) -> None:
-        """A datagram as it arrives: handled once the app has finished with the ones before it."""
+        """A datagram as it arrives: handled once the app has finished with the ones before it (at once if it
+        has: nothing else is runnable and nothing waits before it)."""
+        if not self._scheduled and not self._inbox and not getattr(asyncio.get_running_loop(), "_ready", True):
+            self._handle(data, address)
+            if self._due:
+                self._schedule()
+            return
         self._inbox.append((data, address))
         self._schedule()
 
@@ -74,10 +96,44 @@ class Stepper:
         """One datagram's messages from the autopilot: a new ATTITUDE_QUATERNION in it is a tick to answer."""
         for msg in messages:
             if msg.get_type() == _ATTITUDE_QUATERNION:
-                if msg.time_boot_ms > self._last_ms:
-                    self._last_ms = msg.time_boot_ms
+                ms = msg.time_boot_ms
+                if ms not in self._answered:
+                    self._answered.add(ms)
+                    self._answered_order.append(ms)
+                    if len(self._answered_order) > _TICKS_REMEMBERED:
+                        self._answered.discard(self._answered_order.popleft())
                     self._due += self._started
+                if ms > self._last_ms:
+                    self._last_ms = ms
+                    if self._timers:
+                        self._expire(ms)
                 return
+
+    async def wait_for(self, awaitable: Awaitable[T], timeout: float) -> T:
+        """``asyncio.wait_for`` with ``timeout`` in vehicle seconds: TimeoutError once a tick that late has come.
+        A simulator that stops ticking still ends the wait, after :data:`WALL_CAP` times the timeout of wall time."""
+        expiry: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        timer = (self._last_ms + max(1, round(timeout * 1000.0)), expiry)
+        self._timers.append(timer)
+        task = asyncio.ensure_future(awaitable)
+        try:
+            done, _ = await asyncio.wait(
+                (task, expiry), timeout=WALL_CAP * timeout + 1.0, return_when=asyncio.FIRST_COMPLETED
+            )
+            if task in done:
+                return task.result()
+            raise TimeoutError
+        finally:
+            self._timers.remove(timer)
+            if not task.done():
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
+
+    def _expire(self, now_ms: int) -> None:
+        for deadline, expiry in self._timers:
+            if now_ms >= deadline and not expiry.done():
+                expiry.set_result(None)
 
     def hold(self, msg: MAVLink_message) -> bool:
         """Keep the SET_ATTITUDE_TARGET ``msg`` as the next answer (True), or let it go out now (False: no tick is
@@ -103,6 +159,9 @@ class Stepper:
             loop.call_soon(self._when_quiet)
             return
         self._scheduled = False
+        if self._due and self._last_ms // 1000 > self._beat_s:
+            self._beat_s = self._last_ms // 1000
+            self._heartbeat()
         while self._due:
             self._due -= 1
             msg, self._held = self._held, None

@@ -49,9 +49,9 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
-from typing import Literal, Self
+from typing import Literal, Self, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.dialects.v20.common import MAVLink_message
@@ -63,6 +63,7 @@ from offboard.link.ports import Address, Handlers, LinkError, make_port
 from offboard.link.signing import Check, MessageSigning
 from offboard.link.url import AnyUrl, parse_link_url
 
+T = TypeVar("T")
 DEFAULT_SYSTEM_ID = 1
 DEFAULT_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 HEARTBEAT_PERIOD_S = 1.0
@@ -201,7 +202,11 @@ class MavlinkLink:
         self._connected = False
         self._last_heard = -float("inf")
         self._next_heartbeat = -float("inf")
-        self._stepper = Stepper(self._handle_datagram, self._transmit, self._noop_setpoint) if lockstep else None
+        self._stepper = (
+            Stepper(self._handle_datagram, self._transmit, self._noop_setpoint, self._lockstep_heartbeat)
+            if lockstep
+            else None
+        )
         if self._stepper is not None:
             self._handlers.append(self._stepper.on_messages)
 
@@ -366,14 +371,26 @@ class MavlinkLink:
             self._on_frame(Frame(t, "tx", data, peer))
         return t
 
+    async def wait_for(self, awaitable: Awaitable[T], timeout: float) -> T:
+        """``asyncio.wait_for``, on the vehicle's clock with ``lockstep`` (:meth:`Stepper.wait_for`): what the app
+        does after a timeout (a command's retry) then happens at the same tick at any speed."""
+        if self._stepper is not None:
+            return await self._stepper.wait_for(awaitable, timeout)
+        return await asyncio.wait_for(awaitable, timeout)
+
     def poll(self) -> None:
-        """Send the heartbeat if it is due and check for link loss, on the link clock (run every 0.1 s)."""
+        """Send the heartbeat if it is due (with ``lockstep``, the stepper sends it on the vehicle's clock) and
+        check for link loss, on the link clock (run every 0.1 s)."""
         now = self._clock()
-        if self.peer_address is not None and now >= self._next_heartbeat:
+        if self._stepper is None and self.peer_address is not None and now >= self._next_heartbeat:
             self._send_heartbeat(now)
         if self._connected and now - self._last_heard > self._link_timeout:
             self.counters.link_losses += 1
             self._set_connected(False)
+
+    def _lockstep_heartbeat(self) -> None:
+        if self.peer_address is not None:
+            self._send_heartbeat(self._clock())
 
     def _send_heartbeat(self, now: float) -> None:
         self._next_heartbeat = now + self._heartbeat_period

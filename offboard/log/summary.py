@@ -30,7 +30,7 @@ Definitions (docs/logs.md has the event contract the flight follows):
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +39,7 @@ import numpy as np
 from offboard.log.reader import FlightLog
 from offboard.log.schema import (
     EVENTS,
+    MAVLINK_IN,
     POSITION_MODE,
     REFERENCE_TRAJECTORY,
     SETPOINT,
@@ -50,7 +51,7 @@ from offboard.log.schema import (
     SetpointRecord,
     StateRecord,
 )
-from offboard.log.truth import mavlink_truth
+from offboard.log.truth import TruthDatagrams
 from offboard.log.ulog import TruthTrack, read_truth
 from offboard.reference import TrajectoryPoint
 
@@ -124,10 +125,16 @@ def _truth_squared_errors(truth: TruthTrack, samples: list[tuple[float, float, f
 
 
 def summarize_records(
-    records: Iterable[Record], *, plan: str, log: str, wall_time_s: float, truth: TruthTrack | None = None
+    records: Iterable[Record],
+    *,
+    plan: str,
+    log: str,
+    wall_time_s: float,
+    truth: TruthTrack | Callable[[], TruthTrack | None] | None = None,
 ) -> dict[str, Any]:
     """The summary of the state, trajectory reference, setpoint and event records of one flight, in file order;
-    with ``truth`` also the position errors against it."""
+    with ``truth`` also the position errors against it (a callable: the truth found in ``records`` once they are
+    read, or None)."""
     segments: list[_Segment] = []
     current: _Segment | None = None
     x: tuple[float, float, float] | None = None
@@ -148,7 +155,7 @@ def summarize_records(
                 if current is not None and current.mode == POSITION_MODE and x is not None:
                     xd = point.x
                     current.squared_errors.append((x[0] - xd[0]) ** 2 + (x[1] - xd[1]) ** 2 + (x[2] - xd[2]) ** 2)
-                    if truth is not None:
+                    if truth is not None:  # the samples the truth is compared at
                         current.samples.append((t_last, *xd))
             case SetpointRecord(t=t, thrust=thrust, latency_s=latency):
                 setpoint_times.append(t)
@@ -174,6 +181,8 @@ def summarize_records(
                 elif kind == EventKind.COUNTERS:
                     counters = dict(fields)
 
+    if callable(truth):
+        truth = truth()
     t_end = _finite_or(t_last, 0.0)
     all_squared = [e2 for s in segments if s.mode == POSITION_MODE for e2 in s.squared_errors]
     rms, peak = _rms_max(all_squared)
@@ -209,14 +218,16 @@ def summarize_records(
 def summarize(log: FlightLog) -> dict[str, Any]:
     """The summary JSON of a flight log (complete or recovered), keys as in docs/logs.md, plus the errors against
     ground truth when the log has it (a merged log: ``offboard log merge``)."""
-    records = log.records(STATE, REFERENCE_TRAJECTORY, SETPOINT, EVENTS)
-    return summarize_records(
-        records,
-        plan=log.plan,
-        log=str(log.path),
-        wall_time_s=log.duration_s,
-        truth=read_truth(log) or mavlink_truth(log),
-    )
+    channels = (STATE, REFERENCE_TRAJECTORY, SETPOINT, EVENTS)
+    truth: TruthTrack | Callable[[], TruthTrack | None] | None = read_truth(log)
+    records: Iterable[Record]
+    if truth is None and log.channels.get(MAVLINK_IN) is not None:
+        # the simulator's truth is in the received datagrams: picked out in the same pass (one read of the log)
+        found = TruthDatagrams()
+        records, truth = found.through(log.records(*channels, MAVLINK_IN)), found.track
+    else:
+        records = log.records(*channels)
+    return summarize_records(records, plan=log.plan, log=str(log.path), wall_time_s=log.duration_s, truth=truth)
 
 
 __all__ = ["SUMMARY_KEYS", "summarize", "summarize_records"]

@@ -3,7 +3,7 @@ request from its simulator's truth (its GROUND_TRUTH stream; ``sitl_stub`` does 
 estimator's local frame through the EKF origin the autopilot gave in GPS_GLOBAL_ORIGIN.
 
 The app asks for both (the stream with the telemetry, the origin once the estimate has settled) and the recorder
-keeps every datagram, so the truth needs no channel of its own: :func:`mavlink_truth` finds it in ``/mavlink/in``.
+keeps every datagram, so the truth needs no channel of its own: :class:`TruthDatagrams` finds it in ``/mavlink/in``.
 A real vehicle has no truth and sends neither; the log then has none and the summary no truth keys.
 
 Frames: north and east are PX4's azimuthal equidistant projection of the truth's latitude and longitude about the
@@ -16,14 +16,13 @@ are left out.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.framing import frame_ids
-from offboard.log.reader import FlightLog
-from offboard.log.schema import MAVLINK_IN, STATE, MavlinkRecord, StateRecord
+from offboard.log.schema import MavlinkRecord, Record, StateRecord
 from offboard.log.ulog import TruthTrack, project
 
 _TRUTH_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN})
@@ -65,15 +64,24 @@ def truth_track(datagrams: Iterable[tuple[int, bytes]], states: Iterable[tuple[i
     return TruthTrack(np.interp(r[:, 0], clock[:, 0], clock[:, 1]), r[:, 1:4])
 
 
-def mavlink_truth(log: FlightLog) -> TruthTrack | None:
-    """The truth in a flight log's received datagrams (:func:`truth_track`), or None if it has none."""
-    if log.channels.get(MAVLINK_IN) is None:
-        return None
-    datagrams: list[tuple[int, bytes]] = []
-    states: list[tuple[int, float]] = []
-    for record in log.records(MAVLINK_IN, STATE):
-        if isinstance(record, StateRecord):
-            states.append((record.log_time_ns, record.state.t))
-        elif isinstance(record, MavlinkRecord) and not _TRUTH_IDS.isdisjoint(frame_ids(record.data)):
-            datagrams.append((record.log_time_ns, record.data))
-    return truth_track(datagrams, states) if datagrams else None
+class TruthDatagrams:
+    """What :func:`truth_track` needs, picked out of a stream of records as it passes (:meth:`through`): the
+    received datagrams that hold truth or the EKF origin, and the states' clocks. The summary reads a log once so."""
+
+    def __init__(self) -> None:
+        self.datagrams: list[tuple[int, bytes]] = []
+        self.states: list[tuple[int, float]] = []
+
+    def through(self, records: Iterable[Record]) -> Iterator[Record]:
+        """``records`` without the received datagrams, noting what the truth needs on the way."""
+        for record in records:
+            if isinstance(record, MavlinkRecord):
+                if record.direction == "in" and not _TRUTH_IDS.isdisjoint(frame_ids(record.data)):
+                    self.datagrams.append((record.log_time_ns, record.data))
+                continue
+            if isinstance(record, StateRecord):
+                self.states.append((record.log_time_ns, record.state.t))
+            yield record
+
+    def track(self) -> TruthTrack | None:
+        return truth_track(self.datagrams, self.states) if self.datagrams else None
