@@ -19,7 +19,14 @@ from offboard.link.commands import CommandTimeout
 from offboard.link.queue import DropOldestQueue
 from offboard.link.telemetry import Attitude, LocalPosition, Pairing, Verdict, pair_attitude, pair_position
 from offboard.link.transport import MavlinkLink
-from offboard.vehicle import TELEMETRY_STREAMS, CommandRefused, StreamRequest, Vehicle, VehicleTimeout
+from offboard.vehicle import (
+    CONTROL_STREAMS,
+    TELEMETRY_STREAMS,
+    CommandRefused,
+    StreamRequest,
+    Vehicle,
+    VehicleTimeout,
+)
 from sitl_stub.simulator import Simulator
 
 pytestmark = pytest.mark.timeout(20)
@@ -73,8 +80,6 @@ async def test_telemetry_is_requested_stream_by_stream_with_its_interval(rig):
 
     sent = [await rig.fake.expect("COMMAND_LONG") for _ in answers]
     assert [(c.command, c.param1, c.param2) for c in sent] == [
-        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 4000),
-        (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 4000),
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_SYS_STATUS, 200000),
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 200000),
         (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, home, 1000000),
@@ -82,8 +87,6 @@ async def test_telemetry_is_requested_stream_by_stream_with_its_interval(rig):
     ]
     assert all(_unused_params_are_nan(c, 3) and (c.target_system, c.target_component) == (1, 1) for c in sent)
     assert answers == (
-        StreamRequest("ATTITUDE_QUATERNION", 31, 250.0, "ACCEPTED"),
-        StreamRequest("LOCAL_POSITION_NED", 32, 250.0, "ACCEPTED"),
         StreamRequest("SYS_STATUS", 1, 5.0, "ACCEPTED"),
         StreamRequest("EXTENDED_SYS_STATE", 245, 5.0, "ACCEPTED"),
         StreamRequest("HOME_POSITION", 242, 1.0, "FAILED"),
@@ -448,8 +451,8 @@ async def test_sitl_stub_is_found_streams_paired_telemetry_and_answers_commands(
         heartbeat = await wait_heartbeat(vehicle, 5)
         assert (heartbeat.type, heartbeat.autopilot, heartbeat.mode) == (2, 12, "AUTO.LOITER")
 
-        answers = await vehicle.commands.request_telemetry()
-        assert [a.result for a in answers] == ["ACCEPTED"] * len(TELEMETRY_STREAMS)
+        answers = await vehicle.commands.request_telemetry((*TELEMETRY_STREAMS, *CONTROL_STREAMS))
+        assert [a.result for a in answers] == ["ACCEPTED"] * (len(TELEMETRY_STREAMS) + len(CONTROL_STREAMS))
 
         stream = vehicle.telemetry.samples(maxsize=100)
         samples = [await stream.get() for _ in range(25)]

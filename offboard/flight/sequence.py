@@ -2,7 +2,9 @@
 disarm; and what interrupts it.
 
 The samples are pumped into the :class:`~offboard.flight.control_loop.ControlLoop`, which answers each one; the
-sequence watches them for the settled estimate and the prestream, and for who has the vehicle.
+sequence watches them for the settled estimate and the prestream, and for who has the vehicle. They come at the
+autopilot's own rates while the flight waits, and at 250 Hz from the prestream on
+(:data:`~offboard.vehicle.commands.CONTROL_STREAMS`).
 
 Failsafes stop the setpoints at once and command Hold; so does an interrupt (Ctrl-C or SIGTERM), and a second one
 commands Land.
@@ -38,7 +40,7 @@ from offboard.link.transport import LinkError, MavlinkLink
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind
 from offboard.plan.model import LandRef, Output, Plan
-from offboard.vehicle import CommandRefused, Vehicle, VehicleTimeout
+from offboard.vehicle import CONTROL_STREAMS, CommandRefused, StreamRequest, Vehicle, VehicleTimeout
 
 DISCOVERY_TIMEOUT_S = 15.0
 ARMABLE_TIMEOUT_S = 120.0
@@ -144,14 +146,13 @@ class Flight:
         deadline = asyncio.get_running_loop().time() + self.options.armable_timeout_s
         self.progress("waiting for the vehicle to be healthy and armable")
         await telemetry.wait_armable(self.options.armable_timeout_s)
-        streams = await commands.request_telemetry()
-        for s in streams:
-            if s.result != "ACCEPTED":
-                self.progress(f"autopilot answered {s.result} to {s.message} at {s.rate_hz:g} Hz")
+        self._report_refusals(await commands.request_telemetry())
         if not await self._until(self._wait_settled(deadline)):
             return await self._finish()
         # the EKF's origin, for the ground truth's frame (offboard.log.truth); valid once the estimate has settled
         await self._until(commands.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN))
+        if not await self._until(self._control_streams()):
+            return await self._finish()
         self._ready = True
         await self._until(self._prestream_done.wait())
         if self._outcome.done():
@@ -164,6 +165,14 @@ class Flight:
             self._expect("OFFBOARD")
             self.control.phase = "flying"
         return await self._finish()
+
+    async def _control_streams(self) -> None:
+        self._report_refusals(await self.vehicle.commands.request_telemetry(CONTROL_STREAMS))
+
+    def _report_refusals(self, streams: tuple[StreamRequest, ...]) -> None:
+        for s in streams:
+            if s.result != "ACCEPTED":
+                self.progress(f"autopilot answered {s.result} to {s.message} at {s.rate_hz:g} Hz")
 
     def _expect(self, mode: str | None) -> None:
         self._expected_mode, self._seen_expected, self._seen_armed = mode, False, False

@@ -12,7 +12,13 @@ from __future__ import annotations
 from offboard.link.commands import COMMAND_RETRIES, COMMAND_TIMEOUT_S
 from offboard.link.telemetry import DEFAULT_MAX_SKEW_S
 from offboard.link.transport import MavlinkLink
-from offboard.vehicle.commands import TELEMETRY_STREAMS, CommandRefused, Commands, StreamRequest
+from offboard.vehicle.commands import (
+    CONTROL_STREAMS,
+    TELEMETRY_STREAMS,
+    CommandRefused,
+    Commands,
+    StreamRequest,
+)
 from offboard.vehicle.setpoints import Setpoints
 from offboard.vehicle.telemetry import Telemetry, VehicleTimeout
 
@@ -38,4 +44,4 @@ class Vehicle:
         self.telemetry.close()
 
 
-__all__ = ["TELEMETRY_STREAMS", "CommandRefused", "StreamRequest", "Vehicle", "VehicleTimeout"]
+__all__ = ["CONTROL_STREAMS", "TELEMETRY_STREAMS", "CommandRefused", "StreamRequest", "Vehicle", "VehicleTimeout"]

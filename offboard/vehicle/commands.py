@@ -22,17 +22,23 @@ from offboard.link.transport import MavlinkLink
 from offboard.vehicle.telemetry import Telemetry, VehicleTimeout
 
 TELEMETRY_STREAMS: tuple[tuple[int, float], ...] = (
-    (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 250.0),
-    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0),
     (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 5.0),
     (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0),
     (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0),
     (mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 50.0),
 )
-"""(message id, Hz) asked of the autopilot. PX4 caps each stream at its topic's update rate, so 250 Hz means "as
-fast as you have it". HEARTBEAT (fixed 1 Hz; PX4 answers FAILED) and STATUSTEXT (sent on events) are not requested.
-HIL_STATE_QUATERNION is the simulator's ground truth in PX4 SITL (its GROUND_TRUTH stream) and in sitl_stub, kept
-in the log for the error against truth (:mod:`offboard.log.truth`); a real vehicle accepts it and sends nothing."""
+"""(message id, Hz) asked of the autopilot once it is armable. HEARTBEAT (fixed 1 Hz; PX4 answers FAILED) and
+STATUSTEXT (sent on events) are not requested. HIL_STATE_QUATERNION is the simulator's ground truth in PX4 SITL (its
+GROUND_TRUTH stream) and in sitl_stub, kept in the log for the error against truth (:mod:`offboard.log.truth`); a
+real vehicle accepts it and sends nothing."""
+CONTROL_STREAMS: tuple[tuple[int, float], ...] = (
+    (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 250.0),
+    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 250.0),
+)
+"""The control samples' streams, asked for once the estimate has settled, before the prestream. PX4 caps each
+stream at its topic's update rate, so 250 Hz means "as fast as you have it". Until then the autopilot's own rates
+(PX4's onboard link: 50 and 30 Hz) are plenty for the settle test, and a lockstep simulator has a fifth of the
+ticks to wait for."""
 
 _REFUSAL_TEXT_WAIT_S = 0.3  # PX4 may send its STATUSTEXT reason just after the ack
 LOSSY_LINK_EXCHANGES = 3
@@ -182,4 +188,11 @@ def _message_name(message_id: int) -> str:
     return cls.msgname if cls is not None else f"message {message_id}"
 
 
-__all__ = ["LOSSY_LINK_EXCHANGES", "TELEMETRY_STREAMS", "CommandRefused", "Commands", "StreamRequest"]
+__all__ = [
+    "CONTROL_STREAMS",
+    "LOSSY_LINK_EXCHANGES",
+    "TELEMETRY_STREAMS",
+    "CommandRefused",
+    "Commands",
+    "StreamRequest",
+]

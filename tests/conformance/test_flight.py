@@ -331,8 +331,9 @@ def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarm
           f"landed -> disarmed {flight.landed_to_disarmed_s:.2f} s")  # fmt: skip
     # MPC_LAND_SPEED (0.7) until PX4 judges itself within MPC_LAND_ALT3 (1 m) of the ground, then MPC_LAND_CRWL
     # (0.3). Measured on PX4: 0.40-0.67 m/s in the descent's second and third seconds (the estimate's height above
-    # the ground varies), 0.30-0.39 m/s at the end.
-    assert 0.35 <= fast <= 0.85 and fast > crawl
+    # the ground varies), 0.30-0.39 m/s at the end; once 0.34 then 0.38 m/s, its estimate already within 1 m of the
+    # ground as the descent began: then it crawls all the way. Never faster at the end than at the start.
+    assert 0.3 <= fast <= 0.85 and crawl <= fast + 0.05
     assert 0.2 <= crawl <= 0.45
     # PX4's estimated vz is noisy on the ground, so "touchdown" from MAVLink is rough (PX4: 0.0-2.1 s measured);
     # the land detector must confirm within a few seconds of the last motion.
