@@ -103,13 +103,22 @@ def test_legacy_records_carry_the_json_values() -> None:
     assert events == [(d["kind"], d["text"], d["fields"]) for _, d in raw[schema.EVENTS]]
 
 
+def _truth_keys(summary: dict) -> list[float]:
+    """Take the errors against the truth out of ``summary`` (top level and per segment), in order."""
+    keys = ("rms_position_error_truth_m", "max_position_error_truth_m")
+    return [part.pop(k) for part in (summary, *summary["segments"]) for k in keys if k in part]
+
+
 def test_the_summary_of_the_legacy_log_is_the_one_the_old_version_computed() -> None:
     """Every key, wall_time_s included (it comes from the log times in the file, so it is reproducible). Only
-    ``log``, the path the summary was asked for, is set to the path this test opened."""
+    ``log``, the path the summary was asked for, is set to the path this test opened. The errors against the truth
+    are now timed by the tick the truth came with rather than by its arrival on the log clock: within 0.5 mm."""
     expected = json.loads((DATA / "legacy_json_v1.summary.json").read_text())
-    summary = summarize(open_log(LOG))
+    summary = json.loads(json.dumps(summarize(open_log(LOG))))
     assert summary["log"] == str(LOG)
     assert expected["log"] == "tests/data/legacy_json_v1.mcap"
     expected["log"] = str(LOG)
-    assert json.loads(json.dumps(summary)) == expected
-    assert "rms_position_error_truth_m" in summary  # the truth from the simulator's datagrams was found
+    truth, expected_truth = _truth_keys(summary), _truth_keys(expected)
+    assert summary == expected
+    assert len(truth) == len(expected_truth) == 8  # found in the simulator's datagrams: top level, 3 segments
+    assert truth == pytest.approx(expected_truth, abs=5e-4)
