@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from offboard.errors import OffboardError
 
 # Each module defines ``register(subparsers)``, which adds its parser and sets ``func(args) -> int``.
-COMMANDS: tuple[str, ...] = ("bench", "fly", "log", "plan", "replay", "reproduce")
+COMMANDS: tuple[str, ...] = ("bench", "campaign", "fly", "log", "plan", "replay", "reproduce")
 
 
 class UserError(OffboardError):
