@@ -23,6 +23,7 @@ SLOW_MODULES = frozenset(
         "test_app_signing",  # a signed flight
         "test_bench_smoke",
         "test_builtin_sim",
+        "test_campaign_flights",
         "test_fleet",
         "test_fly_e2e",
         "test_fly_failsafes",

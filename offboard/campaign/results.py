@@ -1,11 +1,12 @@
 """One flight's row (its parameters and its flight summary, flattened), and the campaign's tables.
 
 A row is flat: scalar summary keys as they are; per-segment keys as ``segment.NAME.KEY`` (a name used twice gets
-``#2``, ``#3``...); the link's and telemetry's counters as ``counters.link.KEY`` and ``counters.telemetry.KEY``;
+``#2``, ``#3``...); the link's and telemetry's counters as ``host.counters.link.KEY`` and ``counters.telemetry.KEY``;
 ``failsafes`` joined into one string; ``failure_cause`` empty for a flight that completed without a failsafe.
-Whatever depends on the host's clock is named ``host.*`` (the wall time, the loop latency, and the errors against
-ground truth, whose samples are timed on the log clock): every other column is the same, bit for bit, whenever
-the same campaign is flown. :func:`flight_row` and :func:`error_row` are pure; :func:`write_tables` writes
+Whatever depends on the host's clock is named ``host.*``: the wall time, the loop latency, the errors against
+ground truth (whose samples are timed on the log clock) and the link's counters (the app's heartbeat goes out once
+a second of wall time). Every other column is the same, bit for bit, whenever the same campaign is flown (but see
+docs/campaigns.md on loss and jitter). :func:`flight_row` and :func:`error_row` are pure; :func:`write_tables` writes
 ``results.parquet`` and ``results.csv``.
 """
 
@@ -13,7 +14,10 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import pyarrow
 
 HOST_PREFIX = "host."
 _HOST_KEYS = ("wall_time_s", "rms_position_error_truth_m", "max_position_error_truth_m")
@@ -39,7 +43,10 @@ def flight_row(
         elif key == "loop_latency_ms":
             row.update(_flat(f"{HOST_PREFIX}{key}", value))
         elif key == "counters":
-            row.update(_flat(key, value or {}))
+            counters = value or {}
+            # The link's counts include what runs on the host's clock (the app's 1 Hz heartbeat, command retries).
+            row.update(_flat(f"{HOST_PREFIX}{key}.link", counters.get("link", {})))
+            row.update(_flat(f"{key}.telemetry", counters.get("telemetry", {})))
         elif key in _HOST_KEYS:
             row[HOST_PREFIX + key] = value
         elif not isinstance(value, dict | list):
@@ -93,6 +100,17 @@ def read_table(folder: Path) -> list[dict[str, Any]]:
     return pq.read_table(folder / "results.parquet").to_pylist()
 
 
+def read_csv(folder: Path) -> pyarrow.Table:
+    """``folder``'s results.csv with results.parquet's column types (an id stays a string): an empty field is
+    null, a quoted empty one the empty string, as they were written."""
+    import pyarrow.csv as pa_csv
+    import pyarrow.parquet as pq
+
+    schema = pq.read_schema(folder / "results.parquet")
+    options = pa_csv.ConvertOptions(column_types=schema, strings_can_be_null=True, quoted_strings_can_be_null=False)
+    return pa_csv.read_csv(folder / "results.csv", convert_options=options)
+
+
 def _segments(segments: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     used: dict[str, int] = {}
@@ -118,4 +136,13 @@ def _flat(prefix: str, table: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["HOST_PREFIX", "columns", "error_row", "flight_row", "is_host_column", "read_table", "write_tables"]
+__all__ = [
+    "HOST_PREFIX",
+    "columns",
+    "error_row",
+    "flight_row",
+    "is_host_column",
+    "read_csv",
+    "read_table",
+    "write_tables",
+]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -111,6 +112,7 @@ def _run(args: argparse.Namespace) -> int:
         resume=args.resume,
         keep_logs=args.keep_logs,
     )
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a kill stops as cleanly as Ctrl-C
     try:
         outcome = run(args.campaign, options)
     except KeyboardInterrupt:
@@ -120,6 +122,8 @@ def _run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     failed = sum(bool(r["failure_cause"]) and r["ran"] for r in outcome.rows)
     print(
         f"campaign: {len(outcome.rows)} flights ({outcome.ran_now} flown now), {failed} failed their plan, "
@@ -127,6 +131,10 @@ def _run(args: argparse.Namespace) -> int:
     )
     print(f"report: {outcome.folder / 'report.md'}")
     return 1 if outcome.not_run else 0
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def _best(args: argparse.Namespace) -> int:

@@ -1,0 +1,148 @@
+"""``offboard campaign`` as a user runs it: four short flights (tests/plans/campaign_hop.toml: both outputs, with
+and without wind, a link latency and a gain) on two workers, then the same campaign killed mid-way and
+resumed on one worker, which must give the same table bit for bit but for the host-clock columns."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from flight_helpers import offboard_command, stop_process
+
+pq = pytest.importorskip("pyarrow.parquet")
+
+from offboard.campaign.results import is_host_column, read_csv, read_table
+
+HOP = Path(__file__).parent / "plans" / "campaign_hop.toml"
+CAMPAIGN = f"""
+name = "hop"
+plans = ["{HOP}"]
+seed = 3
+[axes]
+output = ["attitude", "rates"]
+wind_speed = [0.0, 2.0]
+latency = [20.0]
+k_x = [5.0]
+"""
+TIMEOUT_S = 120
+
+
+def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    process = subprocess.Popen(
+        offboard_command("campaign", *args), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        out, err = process.communicate(timeout=TIMEOUT_S)
+    finally:
+        stop_process(process)
+    return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def _deterministic(rows: list[dict]) -> list[dict]:
+    return [{k: v for k, v in row.items() if not is_host_column(k)} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory) -> Iterator[Path]:
+    """The campaign file's folder, and its run on two workers in ``parallel/``."""
+    root = tmp_path_factory.mktemp("campaign")
+    (root / "hop.toml").write_text(CAMPAIGN)
+    done = _run("hop.toml", "--out", "parallel", "--workers", "2", cwd=root)
+    assert done.returncode == 0, done.stderr
+    assert "campaign: 4 flights (4 flown now), 0 failed their plan, 0 could not be run" in done.stdout
+    yield root
+
+
+def test_the_folder_holds_the_tables_the_report_the_plots_and_the_logs(folder):
+    out = folder / "parallel"
+    rows = read_table(out)
+    assert [r["id"] for r in rows] == ["0000", "0001", "0002", "0003"]
+    assert [(r["output"], r["wind_speed"], r["latency"], r["k_x"], r["seed"]) for r in rows] == [
+        ("attitude", 0.0, 20.0, 5.0, 3),
+        ("attitude", 2.0, 20.0, 5.0, 3),
+        ("rates", 0.0, 20.0, 5.0, 3),
+        ("rates", 2.0, 20.0, 5.0, 3),
+    ]
+    for r in rows:
+        assert r["ran"] and r["completed"] and r["failure_cause"] == "" and r["failsafes"] == ""
+        assert 0.0 < r["rms_position_error_m"] <= r["max_position_error_m"]
+        assert r["segment.hold.rms_position_error_m"] > 0.0 and r["host.wall_time_s"] > 0.0
+        assert r["host.counters.link.datagrams_in"] > 0 and r["counters.telemetry.samples"] > 0
+    assert rows[1]["rms_position_error_m"] > rows[0]["rms_position_error_m"]  # the wind pushes
+    assert read_csv(out).equals(pq.read_table(out / "results.parquet"))
+    report = (out / "report.md").read_text()
+    assert "# Campaign hop" in report and "### rms_position_error_m by wind_speed (m/s)" in report
+    assert "Failed (not completed, or a failsafe): 0 of 4 (0 %)" in report
+    for plot in ("error_cdf.png", "heatmap.png"):
+        assert (out / "plots" / plot).read_bytes()[:4] == b"\x89PNG"
+        assert f"(plots/{plot})" in report
+    assert sorted(p.name for p in (out / "logs").iterdir()) == [f"{r['id']}.mcap" for r in rows]
+
+
+def test_a_killed_campaign_resumes_to_the_same_table_on_one_worker(folder):
+    out = folder / "resumed"
+    process = subprocess.Popen(
+        offboard_command("campaign", "hop.toml", "--out", "resumed", "--workers", "1"),
+        cwd=folder,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        for line in process.stderr:  # plain progress lines: stderr is not a terminal
+            if line.startswith("campaign: flight 0000:"):
+                break
+        os.kill(process.pid, signal.SIGKILL)
+        process.wait(TIMEOUT_S)
+    finally:
+        stop_process(process)
+        process.stdout.close()
+        process.stderr.close()
+    assert process.returncode == -signal.SIGKILL
+    journaled = (out / "flights.jsonl").read_text().splitlines()
+    assert 2 <= len(journaled) <= 4 and not (out / "results.parquet").exists()
+
+    limited = _run("hop.toml", "--out", "resumed", "--workers", "1", "--resume", "--limit", "3", cwd=folder)
+    assert limited.returncode == 0, limited.stderr
+    parallel = _deterministic(read_table(folder / "parallel"))
+    assert _deterministic(read_table(out)) == parallel[:3]
+
+    resumed = _run("hop.toml", "--out", "resumed", "--resume", "--keep-logs", "worst", cwd=folder)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "campaign: 4 flights (1 flown now)" in resumed.stdout
+    rows = read_table(out)
+    assert _deterministic(rows) == parallel
+    assert [r["host.wall_time_s"] for r in rows] != [r["host.wall_time_s"] for r in read_table(folder / "parallel")]
+    assert sorted(p.name for p in (out / "logs").iterdir()) == [f"{r['id']}.mcap" for r in rows]
+
+
+def test_best_names_the_flight_and_the_controller_block(folder):
+    done = _run(
+        "best", "parallel", "--by", "rms_position_error_m", "--where", "completed and wind_speed < 1", cwd=folder
+    )
+    assert done.returncode == 0, done.stderr
+    rows = [r for r in read_table(folder / "parallel") if r["wind_speed"] < 1]
+    best = min(rows, key=lambda r: r["rms_position_error_m"])
+    assert done.stdout.startswith(f"best by rms_position_error_m: flight {best['id']} ")
+    assert f"  output = {best['output']!r}" in done.stdout
+    block = done.stdout.split("with the gains of flight")[1]
+    assert "[controller]" in block and "k_x = 5.0\n" in block and f'output = "{best["output"]}"' in block
+
+
+def test_a_changed_campaign_is_refused_and_a_used_folder_needs_resume(folder):
+    changed = folder / "changed.toml"
+    changed.write_text(CAMPAIGN.replace("seed = 3", "seed = 4"))
+    (folder / "hop.toml").rename(folder / "hop.orig.toml")
+    changed.rename(folder / "hop.toml")
+    try:
+        refused = _run("hop.toml", "--out", "parallel", "--resume", cwd=folder)
+        used = _run("hop.toml", "--out", "parallel", cwd=folder)
+    finally:
+        (folder / "hop.orig.toml").replace(folder / "hop.toml")
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "flights.jsonl: started by" in refused.stderr and "has changed since" in refused.stderr
+    assert used.returncode == 2 and "already holds a campaign: give --resume" in used.stderr
