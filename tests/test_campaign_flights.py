@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from flight_helpers import offboard_command, stop_process
 
-pq = pytest.importorskip("pyarrow.parquet")
-
 from offboard.campaign.results import is_host_column, read_csv, read_table
+
+pq = pytest.importorskip("pyarrow.parquet")
 
 HOP = Path(__file__).parent / "plans" / "campaign_hop.toml"
 CAMPAIGN = f"""
