@@ -91,6 +91,13 @@ def test_the_report_has_percentiles_per_axis_failures_and_the_worst_flights():
     worst_part = text.split("## The 5 worst flights")[1]
     assert worst_part.index("| 0002 |") < worst_part.index("| 0004 |")
     assert "![plots/error_cdf.png](plots/error_cdf.png)" in text
+    assert "not reproducible" not in text
+
+
+def test_the_report_says_when_loss_or_jitter_make_flights_unreproducible():
+    lossy = parse_campaign('plans = ["p.toml"]\n[axes]\nloss = [0.0, 0.1]\njitter = [0.0]\n', "l.toml")
+    text = report_markdown(lossy, [], 0)
+    assert "Flights with loss above 0 are not reproducible bit for bit" in text
 
 
 SUMMARY = {
