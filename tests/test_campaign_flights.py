@@ -1,12 +1,17 @@
 """``offboard campaign`` as a user runs it: four short flights (tests/plans/campaign_hop.toml: both outputs, with
 and without wind, a link latency and a gain) on two workers, then the same campaign killed mid-way and
-resumed on one worker, which must give the same table bit for bit but for the host-clock columns."""
+resumed on one worker, which must give the same table bit for bit but for the host-clock columns; and two of them as
+Ray tasks on a real local Ray head (skipped without Ray)."""
 
 from __future__ import annotations
 
 import os
+import shutil
 import signal
+import socket
 import subprocess
+import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,7 +22,8 @@ from offboard.campaign.results import is_host_column, read_csv, read_table
 
 pq = pytest.importorskip("pyarrow.parquet")
 
-HOP = Path(__file__).parent / "plans" / "campaign_hop.toml"
+ROOT = Path(__file__).parent.parent
+HOP = ROOT / "tests" / "plans" / "campaign_hop.toml"
 CAMPAIGN = f"""
 name = "hop"
 plans = ["{HOP}"]
@@ -31,9 +37,9 @@ k_x = [5.0]
 TIMEOUT_S = 120
 
 
-def _run(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+def _run(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     process = subprocess.Popen(
-        offboard_command("campaign", *args), cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        offboard_command("campaign", *args), cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
         out, err = process.communicate(timeout=TIMEOUT_S)
@@ -146,3 +152,46 @@ def test_a_changed_campaign_is_refused_and_a_used_folder_needs_resume(folder):
     assert refused.returncode == 2 and refused.stderr.count("\n") == 1
     assert "flights.jsonl: started by" in refused.stderr and "has changed since" in refused.stderr
     assert used.returncode == 2 and "already holds a campaign: give --resume" in used.stderr
+
+
+# A head on loopback for this test alone: without token authentication (Ray 2.61 asks for a token by default), which
+# the driver must then be told too.
+RAY_ENV = {"RAY_AUTH_MODE": "disabled"}
+
+
+@pytest.fixture
+def ray_head() -> Iterator[str]:
+    """A real local Ray head (``ray start --head --block``, so that stopping that one process by its PID takes the
+    head's daemons with it) with the checkout on its workers' path; its address."""
+    pytest.importorskip("ray", reason="Ray is not installed (pip install -e '.[ray]')")
+    temp = Path(tempfile.mkdtemp(prefix="ray-", dir="/tmp"))  # Ray's socket paths must stay short
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, **RAY_ENV, "PYTHONPATH": path}
+    command = [str(Path(sys.executable).with_name("ray")), "start", "--head", "--block", f"--port={port}"]
+    command += ["--node-ip-address=127.0.0.1", "--num-cpus=2", "--disable-usage-stats", "--include-dashboard=false"]
+    command += [f"--temp-dir={temp}"]
+    head = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in head.stdout:  # the head is up once it says so; it then blocks until stopped
+            if "Ray runtime started" in line:
+                break
+        else:
+            pytest.fail(f"ray start exited with {head.wait()}")
+        yield f"127.0.0.1:{port}"
+    finally:
+        stop_process(head, timeout=30.0)
+        head.stdout.close()
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_ray_tasks_give_the_local_runs_rows(folder, ray_head):
+    done = _run(
+        "hop.toml", "--out", "ray", "--ray", ray_head, "--limit", "2", cwd=folder, env={**os.environ, **RAY_ENV}
+    )
+    assert done.returncode == 0, done.stderr
+    assert "campaign: 2 flights (2 flown now), 0 failed their plan, 0 could not be run" in done.stdout
+    assert _deterministic(read_table(folder / "ray")) == _deterministic(read_table(folder / "parallel"))[:2]
+    assert sorted(p.name for p in (folder / "ray" / "logs").iterdir()) == ["0000.mcap", "0001.mcap"]

@@ -11,6 +11,7 @@ subprocesses.
 from __future__ import annotations
 
 import contextlib
+import logging
 import multiprocessing
 import os
 import signal
@@ -54,7 +55,7 @@ def run_ray(tasks: Sequence[FlightTask], address: str) -> Iterator[dict[str, Any
     except ImportError:
         raise RayError("--ray needs Ray: pip install 'offboard[ray]'") from None
     try:
-        ray.init(address=address, log_to_driver=False, include_dashboard=False)
+        ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         raise RayError(f"--ray {address}: cannot connect: {exc}") from None
     try:
