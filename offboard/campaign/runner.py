@@ -105,7 +105,7 @@ def run(path: Path, options: RunOptions) -> Outcome:
     logs = out / LOGS
     logs.mkdir(exist_ok=True)
     tasks = [_task(loaded, f, logs) for f in todo]
-    keeper = _LogKeeper(logs, options.keep_logs, list(done.values()))
+    keeper = LogKeeper(logs, options.keep_logs, list(done.values()))
     progress = Progress(len(flights), len(flights) - len(todo))
     if options.resume:
         journal.reopen()
@@ -179,7 +179,7 @@ def _rows(tasks: Sequence[FlightTask], options: RunOptions) -> Iterator[dict[str
     return run_local(tasks, min(options.workers, len(tasks)))
 
 
-class _LogKeeper:
+class LogKeeper:
     """Keeps the logs ``--keep-logs`` asks for as the flights finish: all, none, or the worst few so far (so the
     folder never holds more than those and the ones being written)."""
 
@@ -202,4 +202,4 @@ class _LogKeeper:
                 os.unlink(entry.path)
 
 
-__all__ = ["LOGS", "KeepLogs", "Loaded", "Outcome", "RunOptions", "journal_header", "load", "run"]
+__all__ = ["LOGS", "KeepLogs", "Loaded", "LogKeeper", "Outcome", "RunOptions", "journal_header", "load", "run"]
