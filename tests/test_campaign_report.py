@@ -1,14 +1,16 @@
-"""A campaign's rows, report, --where filter and best flight (offboard.campaign.results, report, where, best):
-pure code on hand-made rows."""
+"""A campaign's rows, report, --where filter, best flight and progress (offboard.campaign.results, report, where,
+best, progress): pure code on hand-made rows."""
 
 from __future__ import annotations
 
+import io
 import tomllib
 from pathlib import Path
 
 import pytest
 
 from offboard.campaign.best import best_row, controller_block
+from offboard.campaign.progress import Progress
 from offboard.campaign.report import bin_labels, bin_of, cell_means, percentiles, report_markdown, worst
 from offboard.campaign.results import error_row, flight_row, read_csv, read_table, write_tables
 from offboard.campaign.spec import parse_campaign
@@ -199,3 +201,26 @@ def test_the_controller_block_reads_back_as_the_same_settings():
     tomllib.loads(block)
     again = parse_toml('name = "b"\n' + block + '[[segment]]\nmode = "takeoff"\naltitude = 1.0\n', "block")
     assert again.controller == plan.controller
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_is_a_bar_with_an_eta_on_a_terminal_and_a_line_per_flight_otherwise():
+    terminal = _Terminal()
+    progress = Progress(4, already=1, stream=terminal)
+    progress.done({"id": "0001", "failure_cause": "", "rms_position_error_m": 0.1})
+    progress.close()
+    text = terminal.getvalue()
+    assert text.startswith("\r\033[K[" + "#" * 15 + "." * 15 + "] 2/4 flights, 0 failed, ")
+    assert " ETA " in text and text.endswith("\n")
+    plain = io.StringIO()
+    progress = Progress(2, stream=plain)
+    progress.done({"id": "0000", "failure_cause": "failsafe: tilt"})
+    progress.done({"id": "0001", "failure_cause": "", "rms_position_error_m": 0.01234})
+    lines = plain.getvalue().splitlines()
+    assert lines[0].startswith("campaign: flight 0000: failsafe: tilt; 1/2 flights, 1 failed, ")
+    assert lines[1].startswith("campaign: flight 0001: rms 0.0123 m; 2/2 flights, 1 failed, ")
+    assert lines[1].endswith("ETA 0s")
