@@ -198,3 +198,26 @@ def test_a_missing_campaign_file_and_an_unknown_option_are_exit_2(tmp_path, caps
 def test_best_needs_a_campaign_folder(tmp_path, capsys):
     assert main(["campaign", "best", str(tmp_path), "--by", "rms_position_error_m"]) == 2
     assert "no campaign here" in capsys.readouterr().err
+
+
+def test_a_missing_extra_is_refused_before_anything_flies(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: None if name == "pyarrow" else find_spec(name))
+    code = main(["campaign", str(_campaign(tmp_path, f'plans = ["{CIRCLE}"]')), "--out", str(tmp_path / "out")])
+    assert code == 2
+    assert (
+        capsys.readouterr().err
+        == "offboard: error: offboard campaign needs pyarrow: pip install 'offboard[campaign]'\n"
+    )
+
+
+def test_the_exit_code_is_1_when_a_flight_could_not_be_run(tmp_path, capsys, monkeypatch):
+    from offboard.campaign import runner
+    from offboard.campaign.results import error_row
+
+    rows = [error_row("0000", {"plan": "p.toml", "seed": 0}, "the built-in simulator started but sent no heartbeat")]
+    monkeypatch.setattr(runner, "run", lambda path, options: runner.Outcome(tmp_path, rows, 1, 1))
+    assert main(["campaign", "c.toml", "--out", str(tmp_path)]) == 1
+    assert "1 flights (1 flown now), 0 failed their plan, 1 could not be run" in capsys.readouterr().out

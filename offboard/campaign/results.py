@@ -12,9 +12,12 @@ docs/campaigns.md on loss and jitter). :func:`flight_row` and :func:`error_row` 
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from offboard.campaign.spec import CampaignError
 
 if TYPE_CHECKING:
     import pyarrow
@@ -66,6 +69,13 @@ def error_row(flight_id: str, params: Mapping[str, Any], error: str) -> dict[str
         "failsafes": "",
         "failure_cause": f"not run: {error}",
     }
+
+
+def require(*modules: str) -> None:
+    """Refuse in one line, before anything flies, when a module of the campaign extra is missing."""
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise CampaignError(f"offboard campaign needs {' and '.join(missing)}: pip install 'offboard[campaign]'")
 
 
 def columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -144,5 +154,6 @@ __all__ = [
     "is_host_column",
     "read_csv",
     "read_table",
+    "require",
     "write_tables",
 ]

@@ -19,7 +19,7 @@ from offboard.campaign.journal import Journal, JournalError, fingerprint
 from offboard.campaign.plots import write_plots
 from offboard.campaign.progress import Progress
 from offboard.campaign.report import report_markdown, worst
-from offboard.campaign.results import write_tables
+from offboard.campaign.results import require, write_tables
 from offboard.campaign.spec import Campaign, CampaignError, FlightSpec, expand, parse_campaign
 from offboard.campaign.worker import FlightTask
 from offboard.plan.feasibility import check_plan
@@ -97,6 +97,7 @@ def load(path: Path) -> Loaded:
 def run(path: Path, options: RunOptions) -> Outcome:
     """Fly the campaign in ``path`` as ``options`` say and write its folder (``options.out``)."""
     loaded = load(path)
+    require("pyarrow", "matplotlib")
     out = options.out or Path("campaigns") / f"{loaded.campaign.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     flights = expand(loaded.campaign)[: options.limit]
     journal = _open_journal(path, loaded, out, options.resume)

@@ -139,12 +139,13 @@ def _interrupt(signum: int, frame: object) -> None:
 
 def _best(args: argparse.Namespace) -> int:
     from offboard.campaign.best import KEY_RESULTS, best_row, controller_block
-    from offboard.campaign.results import columns, read_table
+    from offboard.campaign.results import columns, read_table, require
     from offboard.campaign.runner import journal_header
     from offboard.campaign.spec import GAIN_AXES
     from offboard.campaign.where import parse_where
 
     header = journal_header(args.folder)
+    require("pyarrow")
     if not (args.folder / "results.parquet").is_file():
         raise UserError(f"{args.folder}: no results.parquet (the campaign has not finished: --resume it)")
     rows = read_table(args.folder)
