@@ -85,7 +85,12 @@ def _best_parser() -> argparse.ArgumentParser:
         "and for a gain sweep the [controller] block to paste into the plan.",
     )
     p.add_argument("folder", metavar="DIR", type=Path)
-    p.add_argument("--by", metavar="COLUMN", default="rms_position_error_m", help="the column to minimise")
+    p.add_argument(
+        "--by",
+        metavar="COLUMN",
+        default="rms_position_error_m",
+        help="the column to minimise (default rms_position_error_m)",
+    )
     p.add_argument(
         "--where",
         metavar="EXPR",
