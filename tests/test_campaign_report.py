@@ -50,7 +50,7 @@ def _row(i: int, output: str, wind: float, rms: float | None, cause: str = "") -
 ROWS = [
     _row(0, "attitude", 0.5, 0.01),
     _row(1, "rates", 1.5, 0.02),
-    _row(2, "attitude", 4.9, 0.30, "failsafe: tilt"),
+    _row(2, "attitude", 4.9, 0.30, "failsafe: position (-6.0, 0.1) m is 1.0 m outside"),
     _row(3, "rates", 2.5, 0.04),
     _row(4, "attitude", 3.0, 0.05),
     {**error_row("0005", {"plan": "p.toml", "output": "rates", "wind_speed": 1.0, "seed": 0}, "no heartbeat")},
@@ -89,7 +89,8 @@ def test_the_report_has_percentiles_per_axis_failures_and_the_worst_flights():
     assert "| rms_position_error_m | 5 | 0.04 | 0.2 | 0.29 | 0.3 |" in text
     assert "| attitude | 3 | 1 | 0.05 | 0.25 | 0.295 | 0.3 |" in text
     assert "| 4–5 | 1 | 1 | 0.3 | 0.3 | 0.3 | 0.3 |" in text
-    assert "| failsafe: tilt | 1 | 17 % |" in text and "| not run: no heartbeat | 1 | 17 % |" in text
+    assert "| failsafe: position (#, #) m is # m outside | 1 | 17 % |" in text
+    assert "| not run: no heartbeat | 1 | 17 % |" in text
     worst_part = text.split("## The 5 worst flights")[1]
     assert worst_part.index("| 0002 |") < worst_part.index("| 0004 |")
     assert "![plots/error_cdf.png](plots/error_cdf.png)" in text
@@ -97,9 +98,14 @@ def test_the_report_has_percentiles_per_axis_failures_and_the_worst_flights():
 
 
 def test_the_report_says_when_loss_or_jitter_make_flights_unreproducible():
-    lossy = parse_campaign('plans = ["p.toml"]\n[axes]\nloss = [0.0, 0.1]\njitter = [0.0]\n', "l.toml")
+    lossy = parse_campaign(
+        'plans = ["p.toml"]\nsample = "random"\ncount = 2\n[axes]\nloss = [0.0, 0.1]\njitter = [0.0]\n'
+        "seed = { min = 0, max = 9 }\n",
+        "l.toml",
+    )
     text = report_markdown(lossy, [], 0)
     assert "Flights with loss above 0 are not reproducible bit for bit" in text
+    assert "by loss" in text and "by seed" not in text  # a seed drawn from a range is no axis to read
 
 
 SUMMARY = {

@@ -3,12 +3,14 @@
 Errors are summarised as percentiles p50/p90/p99/max (linear interpolation) over the flights that ran and have
 the value, overall and per value of each axis; an axis drawn at random from a range is cut into
 :data:`RANGE_BINS` equal bins. A flight *failed* when it did not complete its plan or a failsafe fired (its
-``failure_cause`` is set); a flight that could not be run at all is counted apart.
+``failure_cause`` is set); a flight that could not be run at all is counted apart. Causes are counted by kind:
+their numbers (a position, a time) are replaced by ``#``.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,6 +21,7 @@ Row = Mapping[str, Any]
 ERROR = "rms_position_error_m"
 """The error the report, the heat map and the worst flights rank by."""
 RANGE_BINS = 5
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 UNREPRODUCIBLE = ("loss", "jitter")
 """Axes whose flights differ a little from run to run (measured: docs/campaigns.md)."""
 WORST = 5
@@ -100,7 +103,8 @@ def report_markdown(campaign: Campaign, rows: Sequence[Row], planned: int, plots
         *_percentile_table([c for c in columns(rows) if _is_error_column(c)], ran),
     ]
     axes = [Axis("plan", values=campaign.plans), *campaign.axes] if len(campaign.plans) > 1 else list(campaign.axes)
-    for axis in axes:
+    # Seeds drawn from a range say nothing in bins: each is its own noise.
+    for axis in (a for a in axes if not (a.name == "seed" and not a.values)):
         unit = AXES[axis.name].unit if axis.name in AXES else ""
         out += ["", f"### {ERROR} by {axis.name}" + (f" ({unit})" if unit else ""), ""]
         out += _axis_table(axis, ran)
@@ -155,7 +159,8 @@ def _failure_table(rows: Sequence[Row], total: int) -> list[str]:
         return ["None: every flight completed its plan without a failsafe."]
     causes: dict[str, int] = {}
     for row in rows:
-        causes[row["failure_cause"]] = causes.get(row["failure_cause"], 0) + 1
+        cause = _NUMBER.sub("#", row["failure_cause"])  # one line per kind, not per position or time
+        causes[cause] = causes.get(cause, 0) + 1
     lines = ["| cause | flights | share |", "|---|---:|---:|"]
     for cause, n in sorted(causes.items(), key=lambda kv: (-kv[1], kv[0])):
         lines.append(f"| {_cell(cause)} | {n} | {_share(n, total)} |")
