@@ -6,12 +6,14 @@ Ray tasks on a real local Ray head (skipped without Ray)."""
 from __future__ import annotations
 
 import os
+import select
 import shutil
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -46,6 +48,41 @@ def _run(*args: str, cwd: Path, env: dict[str, str] | None = None) -> subprocess
     finally:
         stop_process(process)
     return subprocess.CompletedProcess(process.args, process.returncode, out, err)
+
+
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` now, from /proc's parent links."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    below, frontier = [], [pid]
+    while frontier:
+        frontier = [p for p, parent in parents.items() if parent in frontier]
+        below += frontier
+    return below
+
+
+def _still_running(pids: list[int], within_s: float) -> list[int]:
+    """The processes of ``pids`` that have not exited within ``within_s`` seconds (each waited for on its pidfd,
+    which becomes readable when it exits)."""
+    deadline = time.monotonic() + within_s
+    running = []
+    for pid in pids:
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            continue
+        try:
+            ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                running.append(pid)
+        finally:
+            os.close(fd)
+    return running
 
 
 def _deterministic(rows: list[dict]) -> list[dict]:
@@ -102,6 +139,7 @@ def test_a_killed_campaign_resumes_to_the_same_table_on_one_worker(folder):
         for line in process.stderr:  # plain progress lines: stderr is not a terminal
             if line.startswith("campaign: flight 0000:"):
                 break
+        below = _descendants(process.pid)  # the worker, its flight's simulator, multiprocessing's resource tracker
         os.kill(process.pid, signal.SIGKILL)
         process.wait(TIMEOUT_S)
     finally:
@@ -109,6 +147,7 @@ def test_a_killed_campaign_resumes_to_the_same_table_on_one_worker(folder):
         process.stdout.close()
         process.stderr.close()
     assert process.returncode == -signal.SIGKILL
+    assert len(below) >= 2 and _still_running(below, within_s=10.0) == []
     journaled = (out / "flights.jsonl").read_text().splitlines()
     assert 2 <= len(journaled) <= 4 and not (out / "results.parquet").exists()
 

@@ -3,9 +3,10 @@
 Each worker process flies one flight at a time, and each flight starts its own simulator child, which exits
 within a second of its worker (``--parent-pid``); a worker dies with its parent. Workers ignore SIGINT: on Ctrl-C
 (or any exception in the caller) the pool kills its workers by PID, the simulators follow, and only the finished
-flights, already in the journal, remain. The processes are started with ``forkserver`` (``spawn`` where there is
-none), never plain ``fork``: the caller may have threads, and each flight runs its own asyncio loop and
-subprocesses.
+flights, already in the journal, remain. The processes are started with ``spawn``, never ``fork`` (the caller may
+have threads, and each flight runs its own asyncio loop and subprocesses) nor ``forkserver``: a worker must be the
+campaign's own child to die with it. A forkserver's worker outlives a SIGKILLed campaign (measured): it holds the
+write end of the pool's call queue, so it never reads the end of it, and its parent, the forkserver, waits for it.
 """
 
 from __future__ import annotations
@@ -32,8 +33,7 @@ class RayError(OffboardError):
 
 def run_local(tasks: Sequence[FlightTask], workers: int) -> Iterator[dict[str, Any]]:
     """Fly ``tasks`` on ``workers`` processes; each flight's row as it finishes."""
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
-    context = multiprocessing.get_context(method)
+    context = multiprocessing.get_context("spawn")
     pids = context.SimpleQueue()
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_start_worker, initargs=(pids,))
     try:

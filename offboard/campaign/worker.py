@@ -71,8 +71,8 @@ def run_flight(task: FlightTask) -> dict[str, Any]:
 
 
 def start_worker() -> None:
-    """A pool process's start: it dies with its parent (then its flight's simulator dies with it), and it ignores
-    SIGINT, so that Ctrl-C reaches the campaign alone, which stops the workers itself."""
+    """A pool process's start: it dies with its parent, the campaign (then its flight's simulator dies with it),
+    and it ignores SIGINT, so that Ctrl-C reaches the campaign alone, which stops the workers itself."""
     from sitl_stub.cli import tie_to_parent
 
     tie_to_parent(os.getppid())
