@@ -33,10 +33,10 @@ the start. A simulator that falls behind catches up, but never by more than :dat
 **Strict lockstep** (``--speed lockstep``, what ``offboard fly --speed max`` starts): the client steps every sync
 tick from the very first one, so the same seed gives the same flight, bit for bit, however loaded the machine is.
 
-* The first tick whose telemetry leaves the socket (tick 0; with downlink latency, the tick that releases it)
-  counts as a sync tick: nothing more is simulated until the client has answered it, so a client that is still
-  setting up cannot miss the start (the client listens before the simulator starts, as the app does with its
-  built-in simulator).
+* The first tick whose HEARTBEAT leaves the socket (tick 0; with downlink latency the tick that releases it; with
+  loss the tick of the first one not lost) counts as a sync tick, the only one before it: nothing more is simulated
+  until the client has answered it, so a client that is still setting up cannot miss the start (the client listens
+  before the simulator starts, as the app does with its built-in simulator).
 * From then on every sync tick waits for its answer, up to ``grace`` (:data:`STRICT_GRACE_S`, 10 s of wall time):
   there is no streak to earn and no real-time pace to fall behind, so a slow client (a loaded machine) gets the
   same ticks as a fast one. Ticks without the lockstep message (the warm-up, before the attitude streams start)
@@ -132,8 +132,8 @@ class LockstepClock:
         """Handles one waiting datagram if there is one (the endpoint's): answers that have already arrived are
         taken without a trip through the event loop."""
         self.sent_any: Callable[[], bool] = _always
-        """Whether any telemetry has left the socket yet (the endpoint's): strict lockstep's first hold waits
-        for it."""
+        """Whether a HEARTBEAT has left the socket yet (the endpoint's): strict lockstep's first hold is at the
+        tick that sends it (a late or lossy downlink may not send the first one)."""
 
     def answer(self) -> None:
         """A SET_ATTITUDE_TARGET addressed to the vehicle arrived."""
@@ -153,8 +153,11 @@ class LockstepClock:
         """Wait until the next tick may start; ``sync``: how many datagrams with the lockstep message this tick sent
         (more than one when a jittery downlink releases several at once; strict lockstep waits for an answer to
         each, other modes for one)."""
-        if self._first and self.sent_any():
-            sync, self._first = max(sync, 1), False
+        if self._first:
+            # Until the client can have found the vehicle nothing waits; what went out before it finds it, it does
+            # not answer: the one answer it owes is its first (sent once it listens), for the tick that let the
+            # first HEARTBEAT out.
+            sync, self._first = (1, False) if self.sent_any() else (0, True)
         self._since_sync = 0 if sync else self._since_sync + 1
         if self.strict and self.stepping:
             self._owed += sync

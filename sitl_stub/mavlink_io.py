@@ -166,6 +166,9 @@ class Endpoint(asyncio.DatagramProtocol):
             self._downlink = downlink if faults.downlink.active else None
         self._marks: dict[bytes, None] = {}  # marked datagrams inside the faulty downlink
         self._marked_out = 0
+        self.heartbeat_out = False
+        """A HEARTBEAT has left the socket (a lossy downlink may lose the first ones): a client can have found the
+        vehicle."""
         self._transport: asyncio.DatagramTransport | None = None
         self._sock: socket.socket | None = None
 
@@ -372,5 +375,17 @@ class Endpoint(asyncio.DatagramProtocol):
         try:
             transport.sendto(data, self.remote)
             self.counters.datagrams_out += 1
+            if not self.heartbeat_out:
+                self.heartbeat_out = _holds_heartbeat(data)
         except OSError:
             self.counters.send_errors += 1
+
+
+def _holds_heartbeat(data: bytes) -> bool:
+    """Whether a datagram the endpoint packed holds a HEARTBEAT frame (by the frames' headers)."""
+    i, n = 0, len(data)
+    while i + 10 <= n and data[i] == mavlink.PROTOCOL_MARKER_V2:
+        if data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16 == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            return True
+        i += 12 + data[i + 1] + (13 if data[i + 2] & mavlink.MAVLINK_IFLAG_SIGNED else 0)
+    return False

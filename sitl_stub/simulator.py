@@ -301,7 +301,7 @@ class Simulator:
                 raise
         if isinstance(self._clock, LockstepClock):
             self._clock.poll = self._endpoint.poll
-            self._clock.sent_any = lambda: self._endpoint.counters.datagrams_out > 0
+            self._clock.sent_any = lambda: self._endpoint.heartbeat_out
         self._task = asyncio.get_running_loop().create_task(self._run(), name="sitl-stub")
 
     async def _open(self, link: _Link, port: int) -> None:

@@ -94,18 +94,16 @@ def test_the_report_has_percentiles_per_axis_failures_and_the_worst_flights():
     worst_part = text.split("## The 5 worst flights")[1]
     assert worst_part.index("| 0002 |") < worst_part.index("| 0004 |")
     assert "![plots/error_cdf.png](plots/error_cdf.png)" in text
-    assert "not reproducible" not in text
 
 
-def test_the_report_says_when_loss_or_jitter_make_flights_unreproducible():
+def test_a_seed_drawn_from_a_range_is_no_axis_to_read():
     lossy = parse_campaign(
         'plans = ["p.toml"]\nsample = "random"\ncount = 2\n[axes]\nloss = [0.0, 0.1]\njitter = [0.0]\n'
         "seed = { min = 0, max = 9 }\n",
         "l.toml",
     )
     text = report_markdown(lossy, [], 0)
-    assert "Flights with loss above 0 are not reproducible bit for bit" in text
-    assert "by loss" in text and "by seed" not in text  # a seed drawn from a range is no axis to read
+    assert "by loss" in text and "by seed" not in text
 
 
 SUMMARY = {
@@ -136,7 +134,7 @@ def test_a_flight_row_is_flat_and_names_the_host_clock_columns():
     assert row["segment.hover.duration_s"] == 3.0 and row["segment.hover#2.duration_s"] == 4.0
     assert row["segment.circle.rms_position_error_m"] == 0.12
     assert row["host.wall_time_s"] == 5.5 and row["host.loop_latency_ms.p99"] == 0.6
-    assert row["host.rms_position_error_truth_m"] == 0.2
+    assert row["rms_position_error_truth_m"] == 0.2  # timed by the vehicle's ticks: the same on any machine
     assert row["host.counters.link.datagrams_in"] == 7 and row["counters.telemetry.samples"] == 5
     assert "log" not in row and "wall_time_s" not in row and "segments" not in row
     assert all(not isinstance(v, dict | list) for v in row.values())

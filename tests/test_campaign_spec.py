@@ -154,8 +154,8 @@ def test_gains_and_output_go_into_the_plan():
 def test_link_faults_are_spelled_exactly_for_the_simulator():
     assert faults_for({"loss": 0.1, "latency": 20.0, "jitter": 5, "wind_speed": 2.0}) == {
         "loss": "0.1",
-        "latency": "20.0,0.0",
-        "jitter": "5.0,0.0",
+        "latency": "20.0",
+        "jitter": "5.0",
     }
     assert float(faults_for({"loss": 0.123456789})["loss"]) == 0.123456789
     assert not math.isnan(float(faults_for({"loss": 0.0})["loss"]))

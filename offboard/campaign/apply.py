@@ -91,18 +91,9 @@ def vehicle_toml(config: VehicleConfig) -> str:
 
 
 def faults_for(params: Mapping[str, Value]) -> dict[str, str]:
-    """The simulator's link faults (``sitl-stub --loss/--latency/--jitter``, "UP,DOWN"), values spelled exactly.
-
-    Loss applies both ways. Latency and jitter delay the uplink alone (the app's setpoints and commands): the
-    control loop's delay is the sum of both directions either way, and in strict lockstep a delayed downlink holds
-    back the simulator's first heartbeat while the simulator waits for the app's first answer, so a flight with
-    downlink latency never starts."""
-    faults = {}
-    for key in FAULT_AXES:
-        if key in params:
-            value = repr(float(params[key]))
-            faults[key] = value if key == "loss" else f"{value},0.0"
-    return faults
+    """The simulator's link faults (``sitl-stub --loss/--latency/--jitter``), each the same both ways (telemetry
+    sampled at T is acted on at T + 2 latency + 4 ms, docs/faults.md), values spelled exactly."""
+    return {key: repr(float(params[key])) for key in FAULT_AXES if key in params}
 
 
 def _toml_table(table: Mapping[str, Any], name: str, lines: list[str]) -> None:

@@ -22,7 +22,6 @@ ERROR = "rms_position_error_m"
 """The error the report, the heat map and the worst flights rank by."""
 RANGE_BINS = 5
 _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
-UNREPRODUCIBLE = ("loss", "jitter")
 """Axes whose flights differ a little from run to run (measured: docs/campaigns.md)."""
 WORST = 5
 PERCENTILES = (50, 90, 99)
@@ -94,7 +93,6 @@ def report_markdown(campaign: Campaign, rows: Sequence[Row], planned: int, plots
         f"`{campaign.source}`: {campaign.size} flights as {sample}; {planned} asked for, {len(rows)} in the table: "
         f"{len(ran)} ran, {len(not_run)} could not be run. "
         f"Failed (not completed, or a failsafe): {len(bad)} of {len(ran)} ({_share(len(bad), len(ran))}).",
-        *_reproducibility(campaign),
         "",
         "## Errors",
         "",
@@ -115,18 +113,6 @@ def report_markdown(campaign: Campaign, rows: Sequence[Row], planned: int, plots
     if plots:
         out += ["", "## Plots", ""] + [f"![{p}]({p})" for p in plots]
     return "\n".join(out) + "\n"
-
-
-def _reproducibility(campaign: Campaign) -> list[str]:
-    """A warning when the campaign varies what makes a flight differ from run to run (docs/campaigns.md)."""
-    noisy = [a.name for a in campaign.axes if a.name in UNREPRODUCIBLE and any(v != 0 for v in _extent(a))]
-    if not noisy:
-        return []
-    return [
-        "",
-        f"Flights with {' or '.join(noisy)} above 0 are not reproducible bit for bit: they differ a little from "
-        "run to run (with loss, the app retries a lost command after 0.5 s of the host's clock; docs/campaigns.md).",
-    ]
 
 
 def _extent(axis: Axis) -> tuple[Any, ...]:

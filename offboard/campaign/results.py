@@ -3,11 +3,11 @@
 A row is flat: scalar summary keys as they are; per-segment keys as ``segment.NAME.KEY`` (a name used twice gets
 ``#2``, ``#3``...); the link's and telemetry's counters as ``host.counters.link.KEY`` and ``counters.telemetry.KEY``;
 ``failsafes`` joined into one string; ``failure_cause`` empty for a flight that completed without a failsafe.
-Whatever depends on the host's clock is named ``host.*``: the wall time, the loop latency, the errors against
-ground truth (whose samples are timed on the log clock) and the link's counters (the app's heartbeat goes out once
-a second of wall time). Every other column is the same, bit for bit, whenever the same campaign is flown (but see
-docs/campaigns.md on loss and jitter). :func:`flight_row` and :func:`error_row` are pure; :func:`write_tables` writes
-``results.parquet`` and ``results.csv``.
+Whatever depends on the host's clock is named ``host.*``: the wall time, the loop latency and the link's counters
+(they include the ticks the app still answers after the flight, until it closes the link). Every other column is
+the same, bit for bit, whenever the same campaign is flown, the errors against ground truth included.
+:func:`flight_row` and :func:`error_row` are pure; :func:`write_tables` writes ``results.parquet`` and
+``results.csv``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     import pyarrow
 
 HOST_PREFIX = "host."
-_HOST_KEYS = ("wall_time_s", "rms_position_error_truth_m", "max_position_error_truth_m")
+_HOST_KEYS = ("wall_time_s",)
 _SKIPPED = ("log", "forwarded")  # where this machine put the log; what a relay counted (never in a campaign)
 
 
@@ -47,7 +47,7 @@ def flight_row(
             row.update(_flat(f"{HOST_PREFIX}{key}", value))
         elif key == "counters":
             counters = value or {}
-            # The link's counts include what runs on the host's clock (the app's 1 Hz heartbeat, command retries).
+            # The link's counts run on to the link's close, after the flight: how far depends on the host.
             row.update(_flat(f"{HOST_PREFIX}{key}.link", counters.get("link", {})))
             row.update(_flat(f"{key}.telemetry", counters.get("telemetry", {})))
         elif key in _HOST_KEYS:

@@ -143,7 +143,7 @@ class Flight:
 
     async def _sequence(self) -> FlightResult:
         telemetry, commands = self.vehicle.telemetry, self.vehicle.commands
-        deadline = asyncio.get_running_loop().time() + self.options.armable_timeout_s
+        deadline = self.vehicle.link.timeout_clock() + self.options.armable_timeout_s
         self.progress("waiting for the vehicle to be healthy and armable")
         await telemetry.wait_armable(self.options.armable_timeout_s)
         self._report_refusals(await commands.request_telemetry())
@@ -179,21 +179,21 @@ class Flight:
 
     async def _wait_settled(self, deadline: float) -> None:
         """Until the position estimate has held still for a whole window (:func:`offboard.estimate.unsettled`), with
-        the reason on the progress line when it changes; VehicleTimeout at ``deadline`` (event-loop time)."""
-        loop = asyncio.get_running_loop()
+        the reason on the progress line when it changes; VehicleTimeout at ``deadline`` (the link's timeout clock)."""
+        link = self.vehicle.link
         said = None
         while (why := unsettled(self._positions, self.options.settle)) is not None:
             kind = "".join(c for c in why if not (c.isdigit() or c == "."))
             if kind != said:  # one line per kind of reason, not per figure
                 said = kind
                 self.progress(f"waiting for the position estimate to settle: {why}")
-            if loop.time() >= deadline:
+            if link.timeout_clock() >= deadline:
                 raise VehicleTimeout(
                     f"the position estimate did not settle within {self.options.armable_timeout_s:g} s: {why}"
                 )
             self._settle_check.clear()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._settle_check.wait(), max(deadline - loop.time(), 0.0))
+                await link.wait_for(self._settle_check.wait(), max(deadline - link.timeout_clock(), 0.0))
         self.recorder.event(EventKind.ESTIMATE_SETTLED, "the position estimate has settled")
         self.progress("the position estimate has settled")
 

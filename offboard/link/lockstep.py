@@ -14,9 +14,10 @@ the same flight, bit for bit, on any machine at any load, the app must therefore
   answer goes, so it happens at the same tick on a fast machine and a slow one;
 * start only once the flight is listening (:meth:`Stepper.start`): the simulator holds its first tick until the
   first answer, so the first samples are never lost to a flight still being set up;
-* keep its own clocks on the vehicle's: the app's HEARTBEAT goes out once a second of vehicle time, and a command's
-  retry (:meth:`Stepper.wait_for`) comes after its timeout in vehicle time, so on a lossy link the retries, too,
-  fall on the same ticks at any speed.
+* keep its own clocks on the vehicle's: the app's HEARTBEAT goes out once a second of vehicle time, and its
+  timeouts (:meth:`Stepper.now`, :meth:`Stepper.wait_for`: a command's retry, the waits for an armable vehicle and a
+  settled estimate, for the disarm after AUTO.LAND) run in vehicle time, so on a lossy link the retries, too, fall
+  on the same ticks at any speed, and a wait that times out does so at the same tick.
 
 A datagram is answered once however often it arrives (a duplicating link), and late ones too (a reordering link):
 each ATTITUDE_QUATERNION timestamp is a tick, answered once.
@@ -108,6 +109,10 @@ class Stepper:
                     if self._timers:
                         self._expire(ms)
                 return
+
+    def now(self) -> float:
+        """The vehicle clock (s): the newest ATTITUDE_QUATERNION's time (0 before the first)."""
+        return max(self._last_ms, 0) * 1e-3
 
     async def wait_for(self, awaitable: Awaitable[T], timeout: float) -> T:
         """``asyncio.wait_for`` with ``timeout`` in vehicle seconds: TimeoutError once a tick that late has come.

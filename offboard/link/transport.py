@@ -371,9 +371,16 @@ class MavlinkLink:
             self._on_frame(Frame(t, "tx", data, peer))
         return t
 
+    def timeout_clock(self) -> float:
+        """The clock the app's timeouts run on (s): the vehicle's with ``lockstep`` (:meth:`Stepper.now`), the event
+        loop's otherwise."""
+        if self._stepper is not None:
+            return self._stepper.now()
+        return asyncio.get_running_loop().time()
+
     async def wait_for(self, awaitable: Awaitable[T], timeout: float) -> T:
-        """``asyncio.wait_for``, on the vehicle's clock with ``lockstep`` (:meth:`Stepper.wait_for`): what the app
-        does after a timeout (a command's retry) then happens at the same tick at any speed."""
+        """``asyncio.wait_for`` on :meth:`timeout_clock` (with ``lockstep``, :meth:`Stepper.wait_for`): what the
+        app does after a timeout (a command's retry) then happens at the same tick at any speed."""
         if self._stepper is not None:
             return await self._stepper.wait_for(awaitable, timeout)
         return await asyncio.wait_for(awaitable, timeout)

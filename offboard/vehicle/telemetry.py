@@ -178,15 +178,16 @@ class Telemetry:
 
     async def wait_until(self, value: Callable[[], T | None], timeout: float, failure: Callable[[], str]) -> T:
         """``value()`` once it is not None, re-checked whenever non-sample state changes; VehicleTimeout after
-        ``timeout`` s with ``failure()`` as the message."""
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
+        ``timeout`` s of the link's timeout clock (the vehicle's when stepping a lockstep simulator) with ``failure()``
+        as the message."""
+        clock = self._link.timeout_clock
+        deadline = clock() + timeout
         while (result := value()) is None:
-            remaining = deadline - loop.time()
+            remaining = deadline - clock()
             if remaining <= 0:
                 raise VehicleTimeout(failure())
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._changed.wait(), remaining)
+                await self._link.wait_for(self._changed.wait(), remaining)
         return result
 
     def _notify(self) -> None:
