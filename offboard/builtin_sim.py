@@ -1,7 +1,9 @@
 """The built-in simulator: ``sitl_stub`` in a child process on loopback, used when no autopilot URL is given.
 
 A child process rather than a task in the app's event loop: the simulator then runs on the machine's other core,
-like PX4 SITL, and the app talks to it exactly as it talks to PX4 (UDP, MAVLink, its own clock). The app listens
+like PX4 SITL, and the app talks to it exactly as it talks to PX4 (UDP, MAVLink, its own clock). A campaign's
+worker flies :class:`InProcessSimulator` instead: the same simulator from the same arguments in its own event loop,
+still over loopback UDP, which flies the same flight for less (docs/performance.md). The app listens
 first (``udpin://127.0.0.1:PORT`` on a free port) and the simulator is started with ``--port PORT``, so it sends
 its first heartbeat to the app as PX4's offboard link sends to 14540.
 
@@ -27,6 +29,7 @@ import sys
 import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 from offboard.errors import OffboardError
 
@@ -56,21 +59,8 @@ class BuiltinSimulator:
         perfect_state: bool = False,
         faults: Mapping[str, str] | None = None,
     ) -> None:
-        # "max" is strict lockstep: the app steps every tick from the first (offboard.link.lockstep), so the whole
-        # flight, waits and AUTO.LAND included, runs as fast as the two can take turns, the same at any load.
-        sim_speed = "lockstep" if speed == "max" else speed
-        self.args = ["--port", str(port), "--local-port", "0", "--speed", sim_speed, "--seed", str(seed)]
+        self.args = simulator_args(port, speed, seed, vehicle, instance, gcs_port, perfect_state, faults)
         self.args += ["--parent-pid", str(os.getpid())]
-        if vehicle is not None:
-            self.args += ["--vehicle", str(vehicle)]
-        if instance is not None:
-            self.args += ["--instance", str(instance)]
-        if gcs_port is not None:
-            self.args += ["--gcs-port", str(gcs_port)]
-        if perfect_state:
-            self.args.append("--perfect-state")
-        for name, value in (faults or {}).items():
-            self.args += [f"--{name}", str(value)]
         self._signing_key = signing_key
         self.process: asyncio.subprocess.Process | None = None
         self.local_port: int | None = None
@@ -137,6 +127,74 @@ class BuiltinSimulator:
             await asyncio.gather(self._drain, return_exceptions=True)
 
     async def __aenter__(self) -> BuiltinSimulator:
+        return await self.start()
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+
+def simulator_args(
+    port: int,
+    speed: str = "1",
+    seed: int = 0,
+    vehicle: Path | None = None,
+    instance: int | None = None,
+    gcs_port: int | None = None,
+    perfect_state: bool = False,
+    faults: Mapping[str, str] | None = None,
+) -> list[str]:
+    """``sitl-stub``'s arguments for a built-in simulator sending to ``port`` from a free one."""
+    # "max" is strict lockstep: the app steps every tick from the first (offboard.link.lockstep), so the whole
+    # flight, waits and AUTO.LAND included, runs as fast as the two can take turns, the same at any load.
+    args = ["--port", str(port), "--local-port", "0", "--speed", "lockstep" if speed == "max" else speed]
+    args += ["--seed", str(seed)]
+    if vehicle is not None:
+        args += ["--vehicle", str(vehicle)]
+    if instance is not None:
+        args += ["--instance", str(instance)]
+    if gcs_port is not None:
+        args += ["--gcs-port", str(gcs_port)]
+    if perfect_state:
+        args.append("--perfect-state")
+    for name, value in (faults or {}).items():
+        args += [f"--{name}", str(value)]
+    return args
+
+
+class InProcessSimulator:
+    """The built-in simulator in the app's own process and event loop, on loopback UDP as the child process is:
+    ``sitl-stub`` built from the same arguments (:func:`simulator_args`; no signing), the same flight, record for
+    record. A campaign's flights use it: measured side by side, a flight takes about a quarter less wall time and CPU
+    than with a child process (no process to start, no hand-over between processes; docs/performance.md)."""
+
+    def __init__(self, port: int, *, signing_key: bytes | None = None, **options: Any) -> None:
+        if signing_key is not None:
+            raise SimulatorError("the in-process simulator does not sign: fly a signed link with the child process")
+        self.args = simulator_args(port, **options)
+        self.local_port: int | None = None
+        self.gcs_local_port: int | None = None
+        self.sysid: int | None = None
+        self._sim: Any = None
+
+    async def start(self) -> InProcessSimulator:
+        from sitl_stub.cli import simulator_from_argv  # the simulator is loaded only when one is flown in-process
+
+        try:
+            sim = simulator_from_argv(self.args)
+            await sim.start()
+        except (ValueError, OSError) as exc:
+            raise SimulatorError(f"the built-in simulator failed: {exc}") from None
+        self._sim = sim
+        self.local_port, self.sysid = sim.local_port, sim.sysid
+        self.gcs_local_port = sim.gcs_local_port
+        return self
+
+    async def stop(self) -> None:
+        sim, self._sim = self._sim, None
+        if sim is not None:
+            await sim.stop()
+
+    async def __aenter__(self) -> InProcessSimulator:
         return await self.start()
 
     async def __aexit__(self, *exc: object) -> None:

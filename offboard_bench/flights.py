@@ -126,15 +126,16 @@ def whole_flight(plan: Path, folder: Path, name: str, timeout_s: float) -> Flyin
 
 def campaign_flight(plan: Path, folder: Path, name: str) -> FlyingPart:
     """One flight as a campaign's worker flies it: the app already loaded in this process, the built-in simulator
-    started for the flight (strict lockstep over loopback UDP), the whole flight, the log summarised. Vehicle and
-    wall seconds; BenchError unless it completes."""
+    in this process's event loop (strict lockstep over loopback UDP), the whole flight, the log summarised. Vehicle
+    and wall seconds; BenchError unless it completes."""
     from offboard.flight.session import FlightSetup, SimulatorOptions, fly_plan
     from offboard.log.summary import summarize
     from offboard.plan.load import load_plan
 
     log = folder / f"{name}.mcap"
     started = time.perf_counter()
-    result = asyncio.run(fly_plan(load_plan(plan), log, FlightSetup(simulator=SimulatorOptions(speed="max"))))
+    setup = FlightSetup(simulator=SimulatorOptions(speed="max", in_process=True))
+    result = asyncio.run(fly_plan(load_plan(plan), log, setup))
     summary = summarize(open_log(log))
     wall = time.perf_counter() - started
     if not result.completed:

@@ -40,6 +40,7 @@ import math
 import os
 import signal
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -340,27 +341,22 @@ async def _serve(sim: Simulator, parent_pid: int | None) -> None:
             runner.result()  # a failure of the simulation itself is a bug: let it show
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.parent_pid is not None and not tie_to_parent(args.parent_pid):
-        print(f"{PROG}: parent process {args.parent_pid} is gone", file=sys.stderr)
-        return 1
+class ArgumentsError(ValueError):
+    """Arguments that build no simulator; the message is one line."""
+
+
+def simulator_from_args(args: argparse.Namespace) -> Simulator:
+    """The simulator ``args`` (this command's parsed arguments) describe. ArgumentsError for bad fault values,
+    VehicleFileError for a vehicle file that cannot be used."""
     try:
         faults: DuplexFaults = faults_from_cli(**{dest: getattr(args, dest) for _, dest, _, _ in _FAULT_OPTIONS})
     except ValueError as e:
-        parser.error(str(e))
+        raise ArgumentsError(str(e)) from None
     ports = resolve_ports(args.instance, args.port, args.local_port, args.gcs_port, args.gcs_local_port)
-    vehicle = VehicleConfig()
-    if args.vehicle is not None:
-        try:
-            vehicle = load_vehicle(args.vehicle)
-        except VehicleFileError as e:
-            print(f"{PROG}: {e}", file=sys.stderr)
-            return 2
+    vehicle = VehicleConfig() if args.vehicle is None else load_vehicle(args.vehicle)
     if args.perfect_state:
         vehicle = dataclasses.replace(vehicle, estimator=dataclasses.replace(vehicle.estimator, enabled=False))
-    sim = Simulator(
+    return Simulator(
         port=ports.port,
         local_port=ports.local_port,
         speed=args.speed,
@@ -375,5 +371,30 @@ def main(argv: list[str] | None = None) -> int:
         warmup=args.warmup,
         failsafes=args.failsafe_at,
     )
+
+
+def simulator_from_argv(argv: Sequence[str]) -> Simulator:
+    """The simulator ``sitl-stub ARGV`` would run, to run in the caller's own event loop (``--parent-pid`` has no
+    meaning there). ArgumentsError (or VehicleFileError) for anything the command would refuse."""
+    try:
+        args = build_parser().parse_args(argv)  # a refusal is printed to stderr, as the command prints it
+    except SystemExit:
+        raise ArgumentsError(f"{PROG} refused its arguments: {' '.join(argv)}") from None
+    return simulator_from_args(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.parent_pid is not None and not tie_to_parent(args.parent_pid):
+        print(f"{PROG}: parent process {args.parent_pid} is gone", file=sys.stderr)
+        return 1
+    try:
+        sim = simulator_from_args(args)
+    except VehicleFileError as e:
+        print(f"{PROG}: {e}", file=sys.stderr)
+        return 2
+    except ArgumentsError as e:
+        parser.error(str(e))
     asyncio.run(_serve(sim, args.parent_pid))
     return 0

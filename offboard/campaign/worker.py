@@ -1,5 +1,6 @@
 """One campaign flight, run where a worker runs it (a pool process, a Ray task): the plan and the simulated vehicle
-with the flight's parameters, the built-in simulator in strict lockstep, the log summarised into the flight's row.
+with the flight's parameters, the built-in simulator in strict lockstep in the worker's own event loop (the same
+flight as a child process would fly, for less), the log summarised into the flight's row.
 
 A flight that fails its plan (not completed, a failsafe) is a result like any other; a flight that cannot be run
 at all (the simulator did not start, the link failed) gives an error row instead of raising, so one bad flight
@@ -56,7 +57,7 @@ def run_flight(task: FlightTask) -> dict[str, Any]:
         vehicle_file.write_text(vehicle_toml(vehicle_for(base, params)), encoding="utf-8")
         setup = FlightSetup(
             simulator=SimulatorOptions(
-                speed="max", seed=int(params["seed"]), vehicle=vehicle_file, faults=faults_for(params)
+                speed="max", seed=int(params["seed"]), vehicle=vehicle_file, faults=faults_for(params), in_process=True
             ),
             options=FlightOptions(),
         )

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
 # A lockstep flight is the app and its simulator handing each tick to the other: two processes, one of them
 # running at a time. On 2 CPUs two flights at once took 9.8 s against 4.1 s for one (docs/campaigns.md).
-DEFAULT_WORKERS = max(1, (os.cpu_count() or 1) // 2)
+DEFAULT_WORKERS = os.cpu_count() or 1
 
 _USAGE = """offboard campaign CAMPAIGN.toml [--out DIR] [--workers N] [--ray ADDRESS|auto] [--limit N] [--resume]
                          [--keep-logs worst|all|none]
@@ -62,7 +62,7 @@ def _run_parser() -> argparse.ArgumentParser:
         metavar="N",
         type=int,
         default=DEFAULT_WORKERS,
-        help=f"flights at a time (default {DEFAULT_WORKERS}: half the CPUs, as each flight keeps two processes busy)",
+        help=f"flights at a time (default {DEFAULT_WORKERS}: the CPUs; docs/campaigns.md measures it)",
     )
     p.add_argument(
         "--ray", metavar="ADDRESS", help="run each flight as a task on this Ray cluster ('auto': the local one)"

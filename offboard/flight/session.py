@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from offboard.builtin_sim import BuiltinSimulator
+from offboard.builtin_sim import BuiltinSimulator, InProcessSimulator
 from offboard.flight.sequence import Flight, FlightError, FlightOptions, FlightResult, connect
 from offboard.flight.status import Status
 from offboard.link.forward import ForwardCounters
@@ -38,6 +38,9 @@ class SimulatorOptions:
     instance: int | None = None
     perfect_state: bool = False
     faults: Mapping[str, str] = field(default_factory=dict)
+    in_process: bool = False
+    """In the app's own event loop (:class:`~offboard.builtin_sim.InProcessSimulator`) rather than a child
+    process: the same flight, for less; a campaign's flights."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,7 +122,8 @@ async def _builtin(
     )
     await link.start()
     stack.push_async_callback(link.close)
-    sim = BuiltinSimulator(
+    simulator = InProcessSimulator if sim_options.in_process else BuiltinSimulator
+    sim = simulator(
         link.local_address[1],
         speed=sim_options.speed,
         seed=sim_options.seed,
