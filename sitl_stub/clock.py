@@ -174,8 +174,11 @@ class LockstepClock:
                     self._synced = True
                 elif self._since_sync > _SYNC_TIMEOUT_TICKS and (self._synced or not self.strict):
                     self._stop_stepping("its lockstep stream stopped for a simulated second")
-                elif self.strict and self._since_sync % _YIELD_TICKS == 0:
-                    await asyncio.sleep(0)  # a long warm-up still lets the parent watch and the GCS link run
+                elif self.strict and (self._first or self._since_sync % _YIELD_TICKS == 0):
+                    # A long warm-up still lets the parent watch and the GCS link run; until the client has found
+                    # the vehicle, every tick does, so that a client in this event loop reads each datagram as it
+                    # comes (a burst would overflow its socket and could drop the HEARTBEAT it is waiting for).
+                    await asyncio.sleep(0)
             else:
                 await self._real_time.end_tick(sync)
                 if sync and self._patient and not self._answered and self._trying():

@@ -66,6 +66,7 @@ class Stepper:
         self._beat_s = -1  # the vehicle second of the last HEARTBEAT sent
         self._timers: list[tuple[int, asyncio.Future[None]]] = []  # (vehicle ms, expiry) of waits in progress
         self._started = False
+        self._closed = False
         self._inbox: deque[tuple[bytes, Address]] = deque()
         self._due = 0  # ticks (datagrams with a new ATTITUDE_QUATERNION) not answered yet
         self._held: MAVLink_message | None = None  # the control loop's setpoint, to be the next answer
@@ -74,6 +75,12 @@ class Stepper:
         self._answered_order: deque[int] = deque()
         self._scheduled = False
         self._hops = 0
+
+    def close(self) -> None:
+        """The link is closed: nothing more is handled or sent (what is still waiting is dropped)."""
+        self._closed = True
+        self._inbox.clear()
+        self._due = 0
 
     def start(self) -> None:
         """The flight listens: answer the simulator's first tick, and every sync datagram from here on."""
@@ -85,6 +92,8 @@ class Stepper:
     def arrive(self, data: bytes, address: Address) -> None:
         """A datagram as it arrives: handled once the app has finished with the ones before it (at once if it
         has: nothing else is runnable and nothing waits before it)."""
+        if self._closed:
+            return
         if not self._scheduled and not self._inbox and not getattr(asyncio.get_running_loop(), "_ready", True):
             self._handle(data, address)
             if self._due:
@@ -155,6 +164,9 @@ class Stepper:
 
     def _when_quiet(self) -> None:
         """Once nothing else is runnable: answer the ticks due, then take the next datagram (and come back)."""
+        if self._closed:
+            self._scheduled = False
+            return
         loop = asyncio.get_running_loop()
         # CPython's loop keeps its runnable callbacks in ``_ready``: while anything else is runnable, something may
         # still be reacting to what came before. Other loops (no ``_ready``) get a fixed number of rounds.

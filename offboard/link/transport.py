@@ -231,6 +231,8 @@ class MavlinkLink:
         return self
 
     async def close(self) -> None:
+        if self._stepper is not None:
+            self._stepper.close()
         if self._ticker is not None:
             self._ticker.cancel()
             await asyncio.gather(self._ticker, return_exceptions=True)
