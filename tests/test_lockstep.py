@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import logging
 import os
 import subprocess
 import sys
@@ -232,7 +233,7 @@ def _flight(log) -> list[object]:
 
 
 @pytest.mark.slow
-def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_and_in_a_campaign_worker(tmp_path):
+def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_and_in_a_campaign_worker(tmp_path, caplog):
     """``offboard fly --speed max`` alone (the simulator a child process, UDP between the two), the same beside a
     busy loop on every core, and the flight as a campaign's worker flies it (:func:`offboard.flight.session.fly_plan`
     with the simulator in the test's own event loop): one flight, record for record."""
@@ -241,7 +242,9 @@ def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_and_
     plan = PLANS / "hover.toml"
     worker_log = tmp_path / "worker.mcap"
     setup = FlightSetup(simulator=SimulatorOptions(speed="max", seed=3, in_process=True))
-    assert asyncio.run(fly_plan(load_plan(plan), worker_log, setup)).completed
+    with caplog.at_level(logging.ERROR, logger="asyncio"):
+        assert asyncio.run(fly_plan(load_plan(plan), worker_log, setup)).completed
+    assert not caplog.records  # nothing left running into a closed log once the flight is over
     first = fly(quiet, plan, "--speed", "max", "--seed", "3")
     assert first.returncode == 0, first.stderr[-2000:]
     burn = "while True: pass"
