@@ -167,11 +167,10 @@ class LockstepClock:
         self._awaiting = bool(sync)
         try:
             if self.stepping:
-                if sync and not self._answered:
+                if sync:
                     self._synced = True
-                    await self._wait_answer()
-                elif sync:
-                    self._synced = True
+                    if not self._answered:
+                        await self._wait_answer()
                 elif self._since_sync > _SYNC_TIMEOUT_TICKS and (self._synced or not self.strict):
                     self._stop_stepping("its lockstep stream stopped for a simulated second")
                 elif self.strict and (self._first or self._since_sync % _YIELD_TICKS == 0):

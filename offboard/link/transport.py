@@ -337,9 +337,7 @@ class MavlinkLink:
         """Pack ``msg`` from our sysid/compid and send it to the peer; returns the send time (link clock). A byte
         stream that is backed up drops it (``send_dropped``). With ``lockstep`` a SET_ATTITUDE_TARGET goes out as
         the answer to the tick it is for, once the app has done everything else that tick caused."""
-        if self._stepper is not None and self._stepper.hold(msg):
-            if self.peer_address is None:
-                raise NoPeerError(f"no autopilot has spoken on {self.url} yet: nothing to send to")
+        if self._stepper is not None and self._stepper.hold(msg):  # held only for a tick the autopilot sent
             return self._clock()
         return self._transmit(msg)
 
