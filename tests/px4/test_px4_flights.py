@@ -168,11 +168,16 @@ def test_plan_flies_on_px4_within_its_gates(plan: str, px4_runtime: Runtime, tmp
     def px4_figures() -> tuple[float, float]:
         return fmean(s["rms_position_error_m"] for s in px4), fmean(_hold_thrust(s) for s in px4)
 
+    def misses(rms: float, thrust: float) -> bool:
+        return abs(stub_rms - rms) > TWIN_TOLERANCE * rms or abs(stub_thrust - thrust) > THRUST_TOLERANCE * thrust
+
     rms, thrust = px4_figures()
-    if abs(stub_rms - rms) > TWIN_TOLERANCE * rms:
-        # PX4's own figure moves by 20-40 % from one boot to the next (its estimate differs each time): one more
-        # PX4 flight, and the stub is held to the mean of the two.
-        report("twin: PX4 flown again", f"stub {_cm(stub_rms)} against PX4 {_cm(rms)}")
+    if misses(rms, thrust):
+        # PX4's own figures move from one boot to the next (its estimate differs each time): the RMS by 20-40 %,
+        # the hover's mean thrust by up to 2.4 % (in one CI run 0.4915-0.4927 on two plans, 0.5027 over figure-8's
+        # 2 s hover, its height estimate still settling after the take-off). One more PX4 flight, and the stub is
+        # held to the mean of the two.
+        report("twin: PX4 flown again", f"stub {_cm(stub_rms)}, {stub_thrust:.4f} against PX4 {_cm(rms)}, {thrust:.4f}")
         px4.append(fly_and_gate(px4_runtime, tmp_path / "px4_2", report, plan, gate, "--output", output))
         rms, thrust = px4_figures()
     report("twin: RMS stub / PX4", f"{_cm(stub_rms)} / {_cm(rms)} ({stub_rms / rms - 1:+.0%})")
