@@ -13,7 +13,16 @@ import sys
 from collections.abc import Callable
 
 import pytest
-from flight_helpers import PLANS, fly, sent_messages, stop_process
+from flight_helpers import (
+    FLIGHT_TIMEOUT_S,
+    PLANS,
+    fly,
+    free_port,
+    offboard_command,
+    sent_messages,
+    stop_process,
+    wait_for_line,
+)
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.flight.session import FlightSetup, SimulatorOptions, fly_plan
@@ -232,13 +241,30 @@ def _flight(log) -> list[object]:
     return kept
 
 
+def _fly_connected(tmp_path, started, plan, seed: int) -> tuple[int, str, object]:
+    """``offboard fly PLAN --connect ... --lockstep`` against ``sitl-stub --speed lockstep`` started by hand, once
+    the app says its link is open (the simulator holds its first tick for an answer from then on)."""
+    port = free_port()
+    log = tmp_path / "flight.mcap"
+    cmd = offboard_command("fly", str(plan), "--connect", f"udpin://127.0.0.1:{port}", "--lockstep", "--log", str(log))
+    app = started(subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}))
+    lines = wait_for_line(app.stderr, "link open on")
+    sim = [sys.executable, "-m", "sitl_stub", "--port", str(port), "--local-port", "0", "--speed", "lockstep"]
+    started(subprocess.Popen([*sim, "--seed", str(seed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    lines += app.stderr.readlines()
+    return app.wait(timeout=FLIGHT_TIMEOUT_S), "".join(lines), log
+
+
 @pytest.mark.slow
-def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_and_in_a_campaign_worker(tmp_path, caplog):
+def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_in_a_worker_and_with_connect(
+    tmp_path, caplog, started
+):
     """``offboard fly --speed max`` alone (the simulator a child process, UDP between the two), the same beside a
-    busy loop on every core, and the flight as a campaign's worker flies it (:func:`offboard.flight.session.fly_plan`
-    with the simulator in the test's own event loop): one flight, record for record."""
-    quiet, loaded = tmp_path / "quiet", tmp_path / "loaded"
-    quiet.mkdir(), loaded.mkdir()
+    busy loop on every core, the flight as a campaign's worker flies it (:func:`offboard.flight.session.fly_plan`
+    with the simulator in the test's own event loop), and ``offboard fly --connect URL --lockstep`` against
+    ``sitl-stub --speed lockstep`` started by hand: one flight, record for record."""
+    quiet, loaded, connected = tmp_path / "quiet", tmp_path / "loaded", tmp_path / "connected"
+    quiet.mkdir(), loaded.mkdir(), connected.mkdir()
     plan = PLANS / "hover.toml"
     worker_log = tmp_path / "worker.mcap"
     setup = FlightSetup(simulator=SimulatorOptions(speed="max", seed=3, in_process=True))
@@ -255,8 +281,10 @@ def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_and_
         for burner in burners:
             stop_process(burner)
     assert second.returncode == 0, second.stderr[-2000:]
-    a, b, c = _flight(first.log), _flight(second.log), _flight(worker_log)
-    assert len(a) == len(b) == len(c) and a == b and a == c
+    code, stderr, connected_log = _fly_connected(connected, started, plan, seed=3)
+    assert code == 0 and "real time" not in stderr, stderr[-2000:]
+    a, b, c, d = _flight(first.log), _flight(second.log), _flight(worker_log), _flight(connected_log)
+    assert len(a) == len(b) == len(c) == len(d) and a == b and a == c and a == d
     assert first.summary["rms_position_error_m"] == second.summary["rms_position_error_m"]
     kinds = [fields["kind"] for name, fields in a if name == "EventRecord"]
     assert kinds[-2:] == [EventKind.DISARMED, EventKind.PLAN_COMPLETED]  # start to disarm, all of it in lockstep

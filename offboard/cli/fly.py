@@ -70,6 +70,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="1",
         help="built-in simulator only: 1 = real time (default), max = lockstep, as fast as possible",
     )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="with --connect: the autopilot is a simulator in strict lockstep (sitl-stub --speed lockstep): answer "
+        "its every tick and keep the app's time on its clock (the built-in simulator's --speed max does this)",
+    )
     p.add_argument("--seed", type=int, default=0, help="built-in simulator only: random seed (default 0)")
     p.add_argument("--vehicle", metavar="FILE", type=Path, help="built-in simulator only: vehicle TOML file")
     p.add_argument(
@@ -116,11 +122,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--instance {instance} flies system {instance + 1} already: drop --sysid")
     if args.sysid is not None and args.connect is None:
         raise UserError("--sysid picks one vehicle among several on the --connect link: give --connect as well")
+    if args.lockstep and args.connect is None:
+        raise UserError("--lockstep is for a simulator given with --connect: the built-in one's is --speed max")
     forward = [_check_url(url, "--forward ") for url in args.forward]
     for i, url in enumerate(forward):
         if url in forward[:i]:
             raise UserError(f"--forward {url} is given twice")
-    link_options = _link_options(_sysid(args.sysid) if instance is None else instance + 1, forward)
+    link_options = _link_options(_sysid(args.sysid) if instance is None else instance + 1, forward, args.lockstep)
     simulator = SimulatorOptions(
         speed=args.speed, seed=args.seed, vehicle=args.vehicle, instance=instance, perfect_state=args.perfect_state
     )
@@ -208,7 +216,7 @@ def _instance(text: str | None) -> int | None:
     return int(text)
 
 
-def _link_options(sysid: int | None, forward: list[AnyUrl]) -> dict[str, Any]:
+def _link_options(sysid: int | None, forward: list[AnyUrl], lockstep: bool) -> dict[str, Any]:
     """What ``offboard fly`` asks of the link beyond its URL (only what differs from the defaults). With ``--sysid``
     the app also speaks as that system: a companion computer is a component of its vehicle, and an ack the
     vehicle sends to its own companion names that system."""
@@ -217,6 +225,8 @@ def _link_options(sysid: int | None, forward: list[AnyUrl]) -> dict[str, Any]:
         options.update(autopilot_system_id=sysid, system_id=sysid)
     if forward:
         options["forward"] = forward
+    if lockstep:
+        options["lockstep"] = True
     return options
 
 

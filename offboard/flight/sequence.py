@@ -419,16 +419,19 @@ async def connect(
     timeout: float = DISCOVERY_TIMEOUT_S,
     *,
     signing_key: bytes | None = None,
+    progress: Callable[[str], None] | None = None,
     **link_options: Any,
 ) -> tuple[MavlinkLink, Vehicle]:
     """Open the link (signed with ``signing_key`` if given; ``link_options`` go to :class:`MavlinkLink`:
-    ``autopilot_system_id``, ``system_id``, ``forward``), find the autopilot, and wrap it in a Vehicle (FlightError
-    with the cause otherwise)."""
+    ``autopilot_system_id``, ``system_id``, ``forward``, ``lockstep``), say so to ``progress``, find the autopilot,
+    and wrap it in a Vehicle (FlightError with the cause otherwise)."""
     link = MavlinkLink(url, on_frame=recorder.frame, signing_key=signing_key, **link_options)
     try:
         await link.start()
     except LinkError as exc:
         raise FlightError(str(exc)) from None  # "cannot open URL: cause", naming the URL already
+    if progress is not None:
+        progress(f"link open on {url}: waiting up to {timeout:g} s for an autopilot's heartbeat")
     try:
         await link.wait_autopilot(timeout)
     except LinkError:

@@ -53,7 +53,8 @@ class FlightSetup:
     options: FlightOptions = field(default_factory=FlightOptions)
     signing_key: bytes | None = None
     link_options: Mapping[str, Any] = field(default_factory=dict)
-    """:class:`~offboard.link.transport.MavlinkLink`'s ``autopilot_system_id``, ``system_id``, ``forward``."""
+    """:class:`~offboard.link.transport.MavlinkLink`'s ``autopilot_system_id``, ``system_id``, ``forward``,
+    ``lockstep``."""
     interrupts: bool = False
     """Ctrl-C and SIGTERM interrupt the flight (Hold, then Land): a command-line flight's, not a campaign's."""
 
@@ -81,7 +82,7 @@ async def fly_plan(
         async with contextlib.AsyncExitStack() as stack:
             if setup.connect is not None:
                 link, vehicle = await connect(
-                    setup.connect, recorder, signing_key=setup.signing_key, **setup.link_options
+                    setup.connect, recorder, signing_key=setup.signing_key, progress=progress, **setup.link_options
                 )
                 stack.push_async_callback(link.close)
             else:

@@ -103,7 +103,8 @@ class Stepper:
         self._schedule()
 
     def on_messages(self, messages: list[MAVLink_message], _rx_time: float) -> None:
-        """One datagram's messages from the autopilot: a new ATTITUDE_QUATERNION in it is a tick to answer."""
+        """One datagram's messages from the autopilot (on a byte stream, one read's: it may hold several ticks):
+        each new ATTITUDE_QUATERNION in it is a tick to answer."""
         for msg in messages:
             if msg.get_type() == _ATTITUDE_QUATERNION:
                 ms = msg.time_boot_ms
@@ -117,7 +118,6 @@ class Stepper:
                     self._last_ms = ms
                     if self._timers:
                         self._expire(ms)
-                return
 
     def now(self) -> float:
         """The vehicle clock (s): the newest ATTITUDE_QUATERNION's time (0 before the first)."""
