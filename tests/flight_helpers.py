@@ -10,10 +10,13 @@ import socket
 import subprocess
 import sys
 import threading
+from collections.abc import Callable, Hashable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.link.lockstep import NOOP_TYPE_MASK
@@ -39,19 +42,74 @@ def offboard_command(*args: str) -> list[str]:
     return [sys.executable, "-m", "offboard", *args]
 
 
-def fly(tmp_path: Path, plan: Path | str, *extra: str) -> Flown:
-    """``offboard fly PLAN --speed max`` (built-in simulator, lockstep) with a log and a summary in ``tmp_path``."""
+def fly(
+    tmp_path: Path, plan: Path | str, *extra: str, on_start: Callable[[subprocess.Popen], object] | None = None
+) -> Flown:
+    """``offboard fly PLAN --speed max`` (built-in simulator, lockstep) with a log and a summary in ``tmp_path``;
+    ``on_start`` is handed the app's process as soon as it runs."""
     log, summary = tmp_path / "flight.mcap", tmp_path / "summary.json"
-    out = subprocess.run(
+    with subprocess.Popen(
         offboard_command("fly", str(plan), "--log", str(log), "--summary", str(summary), *extra),
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        timeout=FLIGHT_TIMEOUT_S,
         cwd=tmp_path,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    ) as app:
+        if on_start is not None:
+            on_start(app)
+        try:
+            stdout, stderr = app.communicate(timeout=FLIGHT_TIMEOUT_S)
+        except BaseException:
+            app.kill()
+            raise
     data = json.loads(summary.read_text()) if summary.exists() else None
-    return Flown(out.returncode, out.stdout, out.stderr, log, data)
+    return Flown(app.returncode, stdout, stderr, log, data)
+
+
+class FlightPool:
+    """Flights of :func:`fly` flown side by side, as many at once as the machine has cores, each known by a key;
+    :meth:`result` waits for one. A flight in strict lockstep is the same flight, bit for bit, at any load
+    (tests/test_lockstep.py), and its two processes take turns, so one flight keeps about one core busy: side by side
+    they take the time the machine has, not more. Leaving the ``with`` block stops every app still flying, by its
+    PID (its simulator follows its parent)."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self._pool = ThreadPoolExecutor(max_workers=workers or os.cpu_count() or 2)
+        self._flights: dict[Hashable, Future[Flown]] = {}
+        self._apps: list[subprocess.Popen] = []
+
+    @classmethod
+    def of_module(
+        cls,
+        request: pytest.FixtureRequest,
+        tmp_path_factory: pytest.TempPathFactory,
+        flights_of: Callable[[pytest.Function], Iterable[tuple[Hashable, Path | str, tuple[str, ...]]]],
+    ) -> FlightPool:
+        """A pool flying, from now on, the flights ``flights_of`` names as ``(key, plan, extra)`` for each test of
+        the requesting module that the session runs, in the tests' order (``pytest -k`` flies only what it picks)."""
+        pool = cls()
+        for item in request.session.items:
+            if isinstance(item, pytest.Function) and item.module is request.module:
+                for key, plan, extra in flights_of(item):
+                    pool.submit(key, tmp_path_factory.mktemp("flight"), plan, *extra)
+        return pool
+
+    def submit(self, key: Hashable, tmp_path: Path, plan: Path | str, *extra: str) -> None:
+        self._flights[key] = self._pool.submit(fly, tmp_path, plan, *extra, on_start=self._apps.append)
+
+    def result(self, key: Hashable) -> Flown:
+        return self._flights[key].result()
+
+    def __enter__(self) -> FlightPool:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        for future in self._flights.values():
+            future.cancel()
+        for app in list(self._apps):
+            stop_process(app)
+        self._pool.shutdown(wait=True)
 
 
 def sent_messages(log: Path) -> list[mavlink.MAVLink_message]:

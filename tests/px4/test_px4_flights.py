@@ -24,7 +24,7 @@ from statistics import fmean
 from typing import Any
 
 import pytest
-from flight_helpers import fly
+from flight_helpers import FlightPool
 from px4_sitl import SOUND_ESTIMATE_PARAMS, TIER_SPEED, Px4, Runtime, running_px4
 
 from offboard.log.reader import open_log
@@ -139,14 +139,18 @@ THRUST_TOLERANCE = 0.02  # relative, on the hover's mean thrust
 
 
 def _stub_flights(tmp_path: Path, plan: str, output: str) -> list[dict[str, Any]]:
-    """``plan`` flown on the built-in simulator as a user gets it (its estimator on), once per seed."""
+    """``plan`` flown on the built-in simulator as a user gets it (its estimator on), once per seed, side by side
+    (PX4 is down by now)."""
     summaries = []
-    for seed in TWIN_SEEDS:
-        folder = tmp_path / f"stub{seed}"
-        folder.mkdir()
-        flown = fly(folder, PLANS / plan, "--speed", "max", "--output", output, "--seed", str(seed))
-        assert flown.returncode == 0 and flown.summary is not None, flown.stderr[-2000:]
-        summaries.append(flown.summary)
+    with FlightPool() as pool:
+        for seed in TWIN_SEEDS:
+            folder = tmp_path / f"stub{seed}"
+            folder.mkdir()
+            pool.submit(seed, folder, PLANS / plan, "--speed", "max", "--output", output, "--seed", str(seed))
+        for seed in TWIN_SEEDS:
+            flown = pool.result(seed)
+            assert flown.returncode == 0 and flown.summary is not None, flown.stderr[-2000:]
+            summaries.append(flown.summary)
     return summaries
 
 
