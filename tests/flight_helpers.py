@@ -67,6 +67,30 @@ def fly(
     return Flown(app.returncode, stdout, stderr, log, data)
 
 
+def fly_connected(
+    tmp_path: Path,
+    plan: Path | str,
+    url: str,
+    *extra: str,
+    started: Callable[[subprocess.Popen], subprocess.Popen],
+    then: Callable[[], object],
+) -> Flown:
+    """``offboard fly PLAN --connect URL`` with a log and a summary in ``tmp_path``, handed to ``started`` (stopped
+    by its PID when the test ends); once the app says its link is open, ``then()`` starts the simulator (one in
+    strict lockstep holds its first tick for the app from then on)."""
+    log, summary = tmp_path / "flight.mcap", tmp_path / "summary.json"
+    cmd = offboard_command("fly", str(plan), "--connect", url, "--log", str(log), "--summary", str(summary), *extra)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    app = started(
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
+    )
+    lines = wait_for_line(app.stderr, "link open on")
+    then()
+    stdout, stderr = app.communicate(timeout=FLIGHT_TIMEOUT_S)
+    data = json.loads(summary.read_text()) if summary.exists() else None
+    return Flown(app.returncode, stdout, "".join(lines) + stderr, log, data)
+
+
 class FlightPool:
     """Flights of :func:`fly` flown side by side, as many at once as the machine has cores, each known by a key;
     :meth:`result` waits for one. A flight in strict lockstep is the same flight, bit for bit, at any load

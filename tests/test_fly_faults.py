@@ -15,19 +15,25 @@ at twice real time, with the controller of the time).
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
 import threading
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from fake_autopilot import FakeAutopilot, FrameWaiter
-from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, UdpProxy, free_port, gcs_heartbeat, offboard_command, stop_process
+from flight_helpers import (
+    PLANS,
+    UdpProxy,
+    fly_connected,
+    free_port,
+    gcs_heartbeat,
+    offboard_command,
+    stop_process,
+)
 from pymavlink.dialects.v20 import common as mavlink
 from vehicle_waits import wait_heartbeat
 
@@ -39,13 +45,16 @@ from offboard.vehicle import Vehicle
 from sitl_stub.commander import FAILSAFE_TEXT
 
 BAD_LINK = ("--loss", "0.2", "--latency", "50", "--jitter", "10")  # each way
-BAD_LINK_SPEED = {"hover": "2", "circle": "1"}
-# Measured with the default gains (k_x 9, k_v 4.2), rms and worst segment max: hover 0.25 cm, 0.76 cm; circle
-# 5.9 cm, 21 cm (the stop after the circle; the circle itself 11 cm). Without faults, in lockstep: hover 0.1 cm,
-# 0.3 cm; circle 2.2 cm, 8.8 cm. The delay costs the circle, not the loss (with the gains before, 15.5 cm rms with
-# latency and jitter alone, 15.3-15.9 cm with the loss too). The bounds leave about 50 % room.
-BAD_LINK_RMS_M = {"hover": 0.015, "circle": 0.10}
-BAD_LINK_SEGMENT_MAX_M = {"hover": 0.03, "circle": 0.35}
+BAD_LINK_SPEED = {"hover": "2", "circle": "lockstep"}
+"""The hover on the wall clock (the app's timers in real time, twice as fast), the circle in strict lockstep (the
+link's latency and jitter are the simulator's, in vehicle time, so the flight is the one it is at any load)."""
+# Measured with the default gains (k_x 9, k_v 4.2), rms and worst segment max: hover 0.25 cm, 0.76 cm (twice real
+# time); circle 3.8 cm, 13.3 cm in lockstep (the stop after the circle; 5.9 cm, 21 cm in real time, when the app's
+# own delays came on top). Without faults, in lockstep: hover 0.1 cm, 0.3 cm; circle 2.2 cm, 8.8 cm. The delay
+# costs the circle, not the loss (with the gains before, 15.5 cm rms with latency and jitter alone, 15.3-15.9 cm with
+# the loss too). The circle's bounds are about twice its figures; the hover's leave room for a loaded machine's delays.
+BAD_LINK_RMS_M = {"hover": 0.015, "circle": 0.08}
+BAD_LINK_SEGMENT_MAX_M = {"hover": 0.03, "circle": 0.27}
 OFFBOARD_LOSS_S = 1.5  # PX4's COM_OF_LOSS_T (1 s) plus the 0.5 s PX4 v1.15 SITL took to leave OFFBOARD (measured)
 FALLBACK_TEXT = FAILSAFE_TEXT
 
@@ -95,26 +104,6 @@ def _stub(port: int, *extra: str) -> subprocess.Popen[bytes]:
     )
 
 
-@dataclass(frozen=True)
-class Flown:
-    returncode: int
-    stdout: str
-    stderr: str
-    log: Path
-    summary: dict | None
-
-
-def _fly_connected(tmp_path: Path, plan: str, app_port: int) -> Flown:
-    log, summary = tmp_path / "f.mcap", tmp_path / "s.json"
-    cmd = offboard_command("fly", str(PLANS / f"{plan}.toml"), "--connect", f"udpin://127.0.0.1:{app_port}")
-    out = subprocess.run(
-        [*cmd, "--log", str(log), "--summary", str(summary)], capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S
-    )
-    return Flown(
-        out.returncode, out.stdout, out.stderr, log, json.loads(summary.read_text()) if summary.exists() else None
-    )
-
-
 def _app_until(
     started: Callable[[subprocess.Popen], subprocess.Popen], tmp_path: Path, app_port: int, line: str
 ) -> tuple[subprocess.Popen[str], Path]:
@@ -143,15 +132,23 @@ def _app_until(
 
 
 @pytest.mark.parametrize("plan", ["hover", "circle"])
-def test_a_plan_flies_through_loss_latency_and_jitter_within_its_bound(tmp_path, plan):
+def test_a_plan_flies_through_loss_latency_and_jitter_within_its_bound(tmp_path, plan, started):
     app_port = free_port()
+    speed = BAD_LINK_SPEED[plan]
+    stubs: list[subprocess.Popen[bytes]] = []
     # the truth, so the bound measures what the bad link costs the controller
-    stub = _stub(app_port, "--speed", BAD_LINK_SPEED[plan], "--seed", "1", "--perfect-state", *BAD_LINK)
-    try:
-        flown = _fly_connected(tmp_path, plan, app_port)
-    finally:
-        stop_process(stub)
-    report = stub.stdout.read().decode() if stub.stdout else ""
+    sim = ("--speed", speed, "--seed", "1", "--perfect-state", *BAD_LINK)
+    url, lockstep = f"udpin://127.0.0.1:{app_port}", ("--lockstep",) if speed == "lockstep" else ()
+    flown = fly_connected(
+        tmp_path,
+        PLANS / f"{plan}.toml",
+        url,
+        *lockstep,
+        started=started,
+        then=lambda: stubs.append(started(_stub(app_port, *sim))),
+    )
+    stop_process(stubs[0])
+    report = stubs[0].stdout.read().decode() if stubs[0].stdout else ""
     assert flown.returncode == 0, flown.stderr[-2000:]
     s = flown.summary
     assert s is not None and s["completed"] is True and s["failsafes"] == []

@@ -13,16 +13,7 @@ import sys
 from collections.abc import Callable
 
 import pytest
-from flight_helpers import (
-    FLIGHT_TIMEOUT_S,
-    PLANS,
-    fly,
-    free_port,
-    offboard_command,
-    sent_messages,
-    stop_process,
-    wait_for_line,
-)
+from flight_helpers import PLANS, fly, fly_connected, free_port, sent_messages, stop_process
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.flight.session import FlightSetup, SimulatorOptions, fly_plan
@@ -241,20 +232,6 @@ def _flight(log) -> list[object]:
     return kept
 
 
-def _fly_connected(tmp_path, started, plan, seed: int) -> tuple[int, str, object]:
-    """``offboard fly PLAN --connect ... --lockstep`` against ``sitl-stub --speed lockstep`` started by hand, once
-    the app says its link is open (the simulator holds its first tick for an answer from then on)."""
-    port = free_port()
-    log = tmp_path / "flight.mcap"
-    cmd = offboard_command("fly", str(plan), "--connect", f"udpin://127.0.0.1:{port}", "--lockstep", "--log", str(log))
-    app = started(subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"}))
-    lines = wait_for_line(app.stderr, "link open on")
-    sim = [sys.executable, "-m", "sitl_stub", "--port", str(port), "--local-port", "0", "--speed", "lockstep"]
-    started(subprocess.Popen([*sim, "--seed", str(seed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-    lines += app.stderr.readlines()
-    return app.wait(timeout=FLIGHT_TIMEOUT_S), "".join(lines), log
-
-
 @pytest.mark.slow
 def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_in_a_worker_and_with_connect(
     tmp_path, caplog, started
@@ -281,9 +258,18 @@ def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_in_a
         for burner in burners:
             stop_process(burner)
     assert second.returncode == 0, second.stderr[-2000:]
-    code, stderr, connected_log = _fly_connected(connected, started, plan, seed=3)
-    assert code == 0 and "real time" not in stderr, stderr[-2000:]
-    a, b, c, d = _flight(first.log), _flight(second.log), _flight(worker_log), _flight(connected_log)
+    port = free_port()
+    sim = [sys.executable, "-m", "sitl_stub", "--port", str(port), "--local-port", "0", "--speed", "lockstep"]
+    sim_out = connected / "sim.txt"
+
+    def start_sim() -> None:
+        with sim_out.open("w") as out:
+            started(subprocess.Popen([*sim, "--seed", "3"], stdout=out, stderr=subprocess.STDOUT))
+
+    third = fly_connected(connected, plan, f"udpin://127.0.0.1:{port}", "--lockstep", started=started, then=start_sim)
+    assert third.returncode == 0, third.stderr[-2000:]
+    assert "real time" not in sim_out.read_text()  # the simulator never stopped stepping
+    a, b, c, d = _flight(first.log), _flight(second.log), _flight(worker_log), _flight(third.log)
     assert len(a) == len(b) == len(c) == len(d) and a == b and a == c and a == d
     assert first.summary["rms_position_error_m"] == second.summary["rms_position_error_m"]
     kinds = [fields["kind"] for name, fields in a if name == "EventRecord"]
