@@ -36,7 +36,8 @@ tick from the very first one, so the same seed gives the same flight, bit for bi
 * The first tick whose HEARTBEAT leaves the socket (tick 0; with downlink latency the tick that releases it; with
   loss the tick of the first one not lost) counts as a sync tick, the only one before it: nothing more is simulated
   until the client has answered it, so a client that is still setting up cannot miss the start (the client listens
-  before the simulator starts, as the app does with its built-in simulator).
+  before the simulator starts, as the app does with its built-in simulator). While it waits, the HEARTBEAT goes
+  out again each second of wall time, so a client that lost the first one, or started a moment later, finds it.
 * From then on every sync tick waits for its answer, up to ``grace`` (:data:`STRICT_GRACE_S`, 10 s of wall time):
   there is no streak to earn and no real-time pace to fall behind, so a slow client (a loaded machine) gets the
   same ticks as a fast one. Ticks without the lockstep message (the warm-up, before the attitude streams start)
@@ -73,6 +74,7 @@ STRICT_GRACE_S = 10.0
 TRYING_S = 0.5
 _SYNC_TIMEOUT_TICKS = TICK_HZ  # a stepping client's lockstep stream may pause for one simulated second
 _YIELD_TICKS = 25  # a stepping simulator lets other tasks run at least this often (in sync ticks)
+_REMIND_S = 1.0  # strict lockstep's first hold sends the HEARTBEAT again this often (wall time), as PX4 sends it
 _POLL_MAX = 64  # datagrams read straight from the socket per wait: a flood then goes through the event loop
 
 
@@ -134,6 +136,10 @@ class LockstepClock:
         self.sent_any: Callable[[], bool] = _always
         """Whether a HEARTBEAT has left the socket yet (the endpoint's): strict lockstep's first hold is at the
         tick that sends it (a late or lossy downlink may not send the first one)."""
+        self.remind: Callable[[], None] = _pass
+        """Sends the vehicle's HEARTBEAT again (the simulator's): once a second of wall time while strict lockstep's
+        first hold waits, so a client that lost the first one (a serial port flushed when it is opened) or started
+        a little later still finds the vehicle."""
 
     def answer(self) -> None:
         """A SET_ATTITUDE_TARGET addressed to the vehicle arrived."""
@@ -153,11 +159,13 @@ class LockstepClock:
         """Wait until the next tick may start; ``sync``: how many datagrams with the lockstep message this tick sent
         (more than one when a jittery downlink releases several at once; strict lockstep waits for an answer to
         each, other modes for one)."""
+        first_hold = False
         if self._first:
             # Until the client can have found the vehicle nothing waits; what went out before it finds it, it does
             # not answer: the one answer it owes is its first (sent once it listens), for the tick that let the
             # first HEARTBEAT out.
             sync, self._first = (1, False) if self.sent_any() else (0, True)
+            first_hold = bool(sync)
         self._since_sync = 0 if sync else self._since_sync + 1
         if self.strict and self.stepping:
             self._owed += sync
@@ -170,7 +178,7 @@ class LockstepClock:
                 if sync:
                     self._synced = True
                     if not self._answered:
-                        await self._wait_answer()
+                        await self._wait_answer(remind=first_hold)
                 elif self._since_sync > _SYNC_TIMEOUT_TICKS and (self._synced or not self.strict):
                     self._stop_stepping("its lockstep stream stopped for a simulated second")
                 elif self.strict and (self._first or self._since_sync % _YIELD_TICKS == 0):
@@ -189,7 +197,8 @@ class LockstepClock:
         finally:
             self._awaiting = False
 
-    async def _wait_answer(self) -> None:
+    async def _wait_answer(self, remind: bool = False) -> None:
+        """Up to ``grace`` for the answer; ``remind``: the first hold, with the HEARTBEAT sent again each second."""
         # Everything read here, by the event loop or by poll(), is handled at this same simulated time: so whatever
         # the client sent between two answers acts from the same tick, however the datagrams were timed.
         self._since_yield += 1
@@ -203,7 +212,14 @@ class LockstepClock:
         if self._answered:
             return
         self._since_yield = 0
-        await self._wait(self.grace)
+        if remind:
+            deadline = time.monotonic() + self.grace
+            while not self._answered and (left := deadline - time.monotonic()) > 0:
+                await self._wait(min(_REMIND_S, left))
+                if not self._answered:
+                    self.remind()
+        else:
+            await self._wait(self.grace)
         if not self._answered:
             self._stop_stepping(f"no answer for {self.grace:g} s")
 
@@ -236,6 +252,10 @@ def _nothing() -> bool:
 
 def _always() -> bool:
     return True
+
+
+def _pass() -> None:
+    pass
 
 
 def _expire(waiter: asyncio.Future[None]) -> None:

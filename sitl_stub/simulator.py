@@ -302,6 +302,7 @@ class Simulator:
         if isinstance(self._clock, LockstepClock):
             self._clock.poll = self._endpoint.poll
             self._clock.sent_any = lambda: self._endpoint.heartbeat_out
+            self._clock.remind = lambda: self._endpoint.send([streams.heartbeat(self._telemetry())])
         self._task = asyncio.get_running_loop().create_task(self._run(), name="sitl-stub")
 
     async def _open(self, link: _Link, port: int) -> None:

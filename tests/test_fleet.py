@@ -51,18 +51,19 @@ def _assert_only_system(log: Path, sysid: int) -> None:
     assert {(m.target_system, m.target_component) for m in targeted} == {(sysid, 1)}
 
 
-def _stub(instance: int, app_port: int, stderr: Path) -> subprocess.Popen:
+def _stub(instance: int, app_port: int, stderr: Path, speed: str = "max") -> subprocess.Popen:
     # the truth: a vehicle left on the ground then reads exactly zero, whoever's traffic the app took
-    command = [sys.executable, "-m", "sitl_stub", "--speed", "max", "--instance", str(instance), "--perfect-state"]
+    command = [sys.executable, "-m", "sitl_stub", "--speed", speed, "--instance", str(instance), "--perfect-state"]
     command += ["--local-port", "0", "--port", str(app_port)]
     with stderr.open("w") as err:
         return subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
 
 
-def _app(folder: Path, app_port: int, sysid: int) -> subprocess.Popen:
+def _app(folder: Path, app_port: int, sysid: int, *extra: str) -> subprocess.Popen:
     """``offboard fly hover.toml`` on ``udpin://127.0.0.1:APP_PORT --sysid SYSID``, its log and output in ``folder``."""
     folder.mkdir()
     command = offboard_command("fly", str(HOVER), "--connect", f"udpin://127.0.0.1:{app_port}", "--sysid", str(sysid))
+    command += extra
     command += ["--log", str(folder / "flight.mcap"), "--summary", str(folder / "summary.json")]
     with (folder / "stdout.txt").open("w") as out, (folder / "stderr.txt").open("w") as err:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -96,13 +97,17 @@ def test_three_vehicles_fly_at_once_and_no_log_holds_another_s_traffic(tmp_path)
     ports = [free_port() for _ in range(3)]
     folders = [tmp_path / f"vehicle{n + 1}" for n in range(3)]
     with _stopped_at_exit() as processes:
+        # each pair in strict lockstep: a simulator that starts before its app sends its HEARTBEAT again each second
         for n, port in enumerate(ports):
-            processes.append(_stub(n, port, tmp_path / f"stub{n}.txt"))
-        apps = [_app(folder, port, n + 1) for n, (folder, port) in enumerate(zip(folders, ports, strict=True))]
+            processes.append(_stub(n, port, tmp_path / f"stub{n}.txt", "lockstep"))
+        apps = [
+            _app(folder, port, n + 1, "--lockstep") for n, (folder, port) in enumerate(zip(folders, ports, strict=True))
+        ]
         processes.extend(apps)
         codes = [app.wait(FLIGHT_TIMEOUT_S) for app in apps]
     for n, (code, folder) in enumerate(zip(codes, folders, strict=True)):
         assert code == 0, _failure(folder)
+        assert "real time" not in (tmp_path / f"stub{n}.txt").read_text()  # stepped by its app throughout
         assert json.loads((folder / "summary.json").read_text())["completed"] is True
         _assert_only_system(folder / "flight.mcap", n + 1)
 

@@ -15,16 +15,16 @@ import itertools
 import os
 import random
 import selectors
-import signal
 import socket
 import subprocess
 import sys
 import threading
 import tty
+from pathlib import Path
 
 import pytest
 from fake_autopilot import FrameWaiter, ManualClock
-from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, Flown, fly, sent_messages, udp_socket
+from flight_helpers import FLIGHT_TIMEOUT_S, PLANS, Flown, fly, fly_connected, sent_messages, udp_socket
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
@@ -370,6 +370,7 @@ class StreamBridge(threading.Thread):
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.dropped = 0
+        self.connected = threading.Event()  # the app's end is there: its TCP connection, or the pty from the start
         self._stub: tuple[str, int] | None = None
         self._listener: socket.socket | None = None
         self._connection: socket.socket | None = None
@@ -379,6 +380,7 @@ class StreamBridge(threading.Thread):
             tty.setraw(self._slave)
             os.set_blocking(self._master, False)
             self.url = f"serial://{os.ttyname(self._slave)}:921600"
+            self.connected.set()  # what is written before the app opens the line waits in it
         else:
             self._listener = socket.create_server(("127.0.0.1", 0))
             self.url = f"tcpout://127.0.0.1:{self._listener.getsockname()[1]}"
@@ -398,7 +400,10 @@ class StreamBridge(threading.Thread):
                     self._down(data)
                 elif key.fileobj is self._listener:
                     self._connection, _ = self._listener.accept()
+                    # as asyncio does on the app's end: Nagle would hold a datagram until the last one was acked
+                    self._connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                     sel.register(self._connection, selectors.EVENT_READ)
+                    self.connected.set()
                 elif not self._up():
                     sel.unregister(key.fileobj)
 
@@ -462,32 +467,36 @@ class GroundStation(threading.Thread):
         self.sock.close()
 
 
+class BridgedStub:
+    """sitl_stub in strict lockstep behind a :class:`StreamBridge`, started by :meth:`start` once the app's end of
+    the bridge is there (the simulator's first HEARTBEAT must reach the app: it holds that tick for its answer)."""
+
+    def __init__(self, bridge: StreamBridge, started, output: Path) -> None:
+        self.bridge = bridge
+        self.url = bridge.url
+        self.output = output
+        self._started = started
+
+    def start(self) -> None:
+        assert self.bridge.connected.wait(30), "the app never connected to the bridge"
+        # reporting the truth, so the hover's error measures the link
+        sim = ["--port", str(self.bridge.stub_port), "--local-port", "0", "--speed", "lockstep", "--perfect-state"]
+        command = [sys.executable, "-m", "sitl_stub", *sim]
+        with self.output.open("w") as out:
+            self._started(subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT))
+
+    def stepped_throughout(self) -> bool:
+        """The simulator never fell back to real time (it says so on stderr when it does)."""
+        return "real time" not in self.output.read_text()
+
+
 @pytest.fixture
-def stub_bridge(request):
-    """A bridge of the kind the test is parametrised with, and sitl_stub in lockstep sending to it (reporting the
-    truth, so the hover's error measures the link); both stopped (the stub by its PID) when the test ends."""
+def stub_bridge(request, started, tmp_path):
+    """A bridge of the kind the test is parametrised with, and sitl_stub to start behind it (stopped by its PID when
+    the test ends, before the bridge closes)."""
     bridge = StreamBridge(request.param)
     bridge.start()
-    stub = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sitl_stub",
-            "--port",
-            str(bridge.stub_port),
-            "--local-port",
-            "0",
-            "--speed",
-            "max",
-            "--perfect-state",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    yield bridge
-    if stub.poll() is None:
-        os.kill(stub.pid, signal.SIGTERM)
-        stub.wait(10)
+    yield BridgedStub(bridge, started, tmp_path / "sitl_stub.txt")
     bridge.close()
 
 
@@ -500,9 +509,11 @@ def _received(log) -> list[bytes]:
 
 @pytest.mark.timeout(FLIGHT_TIMEOUT_S + 30)
 @pytest.mark.parametrize("stub_bridge", ["pty", "tcp"], indirect=True)
-def test_offboard_fly_hovers_over_a_serial_line_and_over_tcp(tmp_path, stub_bridge):
-    flown = fly(tmp_path, PLANS / "hover.toml", "--connect", stub_bridge.url)
+def test_offboard_fly_hovers_over_a_serial_line_and_over_tcp(tmp_path, stub_bridge, started):
+    hover = PLANS / "hover.toml"
+    flown = fly_connected(tmp_path, hover, stub_bridge.url, "--lockstep", started=started, then=stub_bridge.start)
     assert flown.returncode == 0, flown.stderr[-3000:]
+    assert stub_bridge.stepped_throughout(), stub_bridge.output.read_text()
     s = flown.summary
     assert s is not None and s["completed"] is True and s["failsafes"] == []
     assert s["rms_position_error_m"] < 0.02
@@ -549,10 +560,12 @@ def test_a_ground_station_forwarded_during_a_flight_sees_every_frame_and_the_sum
 @pytest.mark.parametrize("stub_bridge", ["pty"], indirect=True)
 def test_forwarding_and_a_system_id_given_with_connect_reach_the_link(tmp_path, stub_bridge):
     # connect (offboard.flight.sequence) passes --forward and --sysid to the link it opens, as the built-in
-    # simulator's link has them.
-    flown, gcs = _fly_forwarded(tmp_path, "--connect", stub_bridge.url, "--sysid", "1")
+    # simulator's link has them. The simulator starts first: its first tick waits in the pty, and for the app.
+    stub_bridge.start()
+    flown, gcs = _fly_forwarded(tmp_path, "--connect", stub_bridge.url, "--sysid", "1", "--lockstep")
     # What the pty held before the app opened it is read at once; the link opens its forward endpoints before its
     # own port, so even those first frames reach the ground station.
     assert _relayed(flown, gcs)["to_gcs_dropped"] == 0
+    assert stub_bridge.stepped_throughout(), stub_bridge.output.read_text()
     sent = sent_messages(flown.log)
     assert {(m.get_srcSystem(), m.get_srcComponent()) for m in sent} == {(1, 191)}
