@@ -215,6 +215,25 @@ async def test_the_strict_simulator_holds_its_first_tick_and_then_every_sync_tic
         transport.close()
 
 
+async def test_while_the_first_tick_waits_the_heartbeat_goes_out_again_each_second():
+    """A client that lost the first HEARTBEAT (a serial port flushed when opened, a client a moment late) is sent
+    another one a second later, at the same held tick: nothing has been simulated that it could miss."""
+    loop = asyncio.get_running_loop()
+    transport, client = await loop.create_datagram_endpoint(_Client, local_addr=("127.0.0.1", 0))
+    sim = Simulator(port=transport.get_extra_info("sockname")[1], local_port=0, speed="lockstep", warmup=1.0)
+    await sim.start()
+    try:
+        assert mavlink.MAVLINK_MSG_ID_HEARTBEAT in _ids(await client.datagrams.get())  # "lost": not answered
+        again = await asyncio.wait_for(client.datagrams.get(), 3.0)
+        assert _ids(again) == {mavlink.MAVLINK_MSG_ID_HEARTBEAT} and sim._time_us == TICK_US
+        transport.sendto(setpoint(0.0).pack(CODEC), ("127.0.0.1", sim.local_port))
+        await client.datagrams.get()
+        assert sim._time_us > TICK_US  # the answer, a second late, released the hold
+    finally:
+        await sim.stop()
+        transport.close()
+
+
 # -- the two together -----------------------------------------------------------------------------------------------
 
 
