@@ -71,6 +71,7 @@ CASES = [
     (["fly", PLAN, "--connect", "udpin://0.0.0.0:14540", "--sysid", "256"], "--sysid '256': expected"),
     (["fly", PLAN, "--connect", "udpin://0.0.0.0:14540", "--sysid", "one"], "--sysid 'one': expected"),
     (["fly", PLAN, "--sysid", "2"], "--sysid picks one vehicle among several on the --connect link"),
+    (["fly", PLAN, "--lockstep", "--speed", "max"], "--lockstep is for a simulator given with --connect"),
     # vehicle files
     (["fly", PLAN, "--vehicle", "FILE:missing.toml"], "missing.toml: cannot read: No such file or directory"),
     (["fly", PLAN, "--vehicle", "FILE:folder"], "folder: cannot read: Is a directory"),
