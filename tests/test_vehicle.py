@@ -461,7 +461,9 @@ async def test_sitl_stub_is_found_streams_paired_telemetry_and_answers_commands(
         ticks = [(b - a) / 0.004 for a, b in itertools.pairwise(times)]
         assert all(t == pytest.approx(round(t)) and round(t) >= 1 for t in ticks), (times, vehicle.telemetry.counters)
         assert sorted(ticks)[len(ticks) // 2] == pytest.approx(1.0)
-        assert all(s.position_t == s.state.t for s in samples)  # each tick's attitude with its own position
+        # each tick's attitude with its own position
+        mismatched = [(s.state.t, s.position_t) for s in samples if s.position_t != s.state.t]
+        assert not mismatched, (mismatched, times, vehicle.telemetry.counters, link.counters)
         assert stream.dropped == 0
 
         await vehicle.commands.set_mode("OFFBOARD")  # accepted while disarmed, even without setpoints
