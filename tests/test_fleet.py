@@ -116,10 +116,14 @@ def test_three_vehicles_fly_at_once_and_no_log_holds_another_s_traffic(tmp_path)
 def test_two_vehicles_on_one_link_and_sysid_2_flies_the_second(tmp_path):
     app_port = free_port()
     with _stopped_at_exit() as processes:
-        processes += [_stub(n, app_port, tmp_path / f"stub{n}.txt") for n in (0, 1)]
-        flown = fly(tmp_path, HOVER, "--connect", f"udpin://127.0.0.1:{app_port}", "--sysid", "2")
+        # the second in strict lockstep, stepped by the app; the first, never answered, keeps to real time
+        processes += [
+            _stub(n, app_port, tmp_path / f"stub{n}.txt", speed) for n, speed in enumerate(("max", "lockstep"))
+        ]
+        flown = fly(tmp_path, HOVER, "--connect", f"udpin://127.0.0.1:{app_port}", "--sysid", "2", "--lockstep")
     assert flown.returncode == 0, flown.stderr[-3000:]
     assert flown.summary is not None and flown.summary["completed"] is True
+    assert "real time" not in (tmp_path / "stub1.txt").read_text()  # vehicle 2 was stepped by its app throughout
     sent = sent_messages(flown.log)
     assert {(m.get_srcSystem(), m.get_srcComponent()) for m in sent} == {(2, COMPANION)}
     assert {m.target_system for m in sent if m.get_type() in TARGETED} == {2}
