@@ -8,7 +8,8 @@ figure-8 46-58 cm, helix 43 cm): the app must do at least as well. PX4's ULog is
 the error against SIH's ground truth is reported beside it, and gated for the hover (PX4's own: 78-82 cm).
 
 The stub as PX4's twin: hover, circle and figure-8 are flown again on ``sitl_stub`` with its estimator (as a user
-gets it), and its tracking error must be within 25 % of PX4's, its mean hover thrust within 2 %.
+gets it, four seeds), and its tracking error must be within 25 % of PX4's, its mean hover thrust within 2 % (PX4's
+figures are the mean of up to three boots: :data:`TWIN_PX4_FLIGHTS`).
 """
 
 from __future__ import annotations
@@ -133,9 +134,18 @@ def heading_lost(log: Path) -> float | None:
 
 
 TWIN_PLANS = ("hover.toml", "circle.toml", "figure8.toml")
-TWIN_SEEDS = (0, 1)
+TWIN_SEEDS = (0, 1, 2, 3)
+"""The stub's figure moves with its seed (the hover: 11.6, 11.8, 9.1, 10.4 cm over seeds 0-3): four, flown two at a
+time, in the time of three."""
 TWIN_TOLERANCE = 0.25  # relative, on the RMS error against the estimate
 THRUST_TOLERANCE = 0.02  # relative, on the hover's mean thrust
+TWIN_PX4_FLIGHTS = 3
+"""PX4's own figure moves from one boot to the next (its estimate differs each time): the hover's RMS measured 8.3,
+8.8, 9.7, 11.6, 13.3, 15.9 and 16.9 cm over boots, about 28 % of its mean either way, and its mean thrust by up to
+2.4 % (0.5027 once over figure-8's 2 s hover, its height estimate still settling after the take-off, 0.4915-0.4927
+on the other plans in that run). One boot's figure is within 25 % of PX4's mean about two times in three, the mean
+of three boots nine times in ten: while the stub misses, PX4 is flown again on a fresh boot, up to three in all,
+and the stub is held to the mean of those flown."""
 
 
 def _stub_flights(tmp_path: Path, plan: str, output: str) -> list[dict[str, Any]]:
@@ -158,7 +168,7 @@ def _hold_thrust(summary: dict[str, Any]) -> float:
     return next(s["mean_thrust"] for s in summary["segments"] if s["name"] in ("hold", "hover"))
 
 
-@pytest.mark.timeout(4 * FLIGHT_TIMEOUT_S + 240)
+@pytest.mark.timeout(2 * TWIN_PX4_FLIGHTS * FLIGHT_TIMEOUT_S + 240)
 @pytest.mark.parametrize("plan", list(FLIGHTS))
 def test_plan_flies_on_px4_within_its_gates(plan: str, px4_runtime: Runtime, tmp_path: Path, report) -> None:
     output, gate = FLIGHTS[plan]
@@ -176,13 +186,10 @@ def test_plan_flies_on_px4_within_its_gates(plan: str, px4_runtime: Runtime, tmp
         return abs(stub_rms - rms) > TWIN_TOLERANCE * rms or abs(stub_thrust - thrust) > THRUST_TOLERANCE * thrust
 
     rms, thrust = px4_figures()
-    if misses(rms, thrust):
-        # PX4's own figures move from one boot to the next (its estimate differs each time): the RMS by 20-40 %,
-        # the hover's mean thrust by up to 2.4 % (in one CI run 0.4915-0.4927 on two plans, 0.5027 over figure-8's
-        # 2 s hover, its height estimate still settling after the take-off). One more PX4 flight, and the stub is
-        # held to the mean of the two.
+    while misses(rms, thrust) and len(px4) < TWIN_PX4_FLIGHTS:
         report("twin: PX4 flown again", f"stub {_cm(stub_rms)}, {stub_thrust:.4f} against PX4 {_cm(rms)}, {thrust:.4f}")
-        px4.append(fly_and_gate(px4_runtime, tmp_path / "px4_2", report, plan, gate, "--output", output))
+        folder = tmp_path / f"px4_{len(px4) + 1}"
+        px4.append(fly_and_gate(px4_runtime, folder, report, plan, gate, "--output", output))
         rms, thrust = px4_figures()
     report("twin: RMS stub / PX4", f"{_cm(stub_rms)} / {_cm(rms)} ({stub_rms / rms - 1:+.0%})")
     report("twin: hover thrust stub / PX4", f"{stub_thrust:.4f} / {thrust:.4f} ({stub_thrust / thrust - 1:+.1%})")
