@@ -1,11 +1,13 @@
-"""The built-in simulator: ``sitl_stub`` in a child process on loopback, used when no autopilot URL is given.
+"""The built-in simulator, used when no autopilot URL is given: ``sitl_stub`` on loopback UDP, in a child process
+(:class:`BuiltinSimulator`) or in the app's own event loop (:class:`InProcessSimulator`).
 
-A child process rather than a task in the app's event loop: the simulator then runs on the machine's other core,
-like PX4 SITL, and the app talks to it exactly as it talks to PX4 (UDP, MAVLink, its own clock). A campaign's
-worker flies :class:`InProcessSimulator` instead: the same simulator from the same arguments in its own event loop,
-still over loopback UDP, which flies the same flight for less (docs/performance.md). The app listens
-first (``udpin://127.0.0.1:PORT`` on a free port) and the simulator is started with ``--port PORT``, so it sends
-its first heartbeat to the app as PX4's offboard link sends to 14540.
+Either way the app talks to it exactly as it talks to PX4 (UDP, MAVLink, its own clock). In real time a child
+process runs the simulator on the machine's other core, like PX4 SITL, so the app's work never delays a tick. In
+strict lockstep (``offboard fly --speed max``, a campaign's flights) the two take turns anyway, and in one process
+the same flight, record for record, costs about a third less CPU: no second interpreter to start, no hand-over
+between processes (docs/performance.md). The app listens first (``udpin://127.0.0.1:PORT`` on a free port) and the
+simulator is started with ``--port PORT``, so it sends its first heartbeat to the app as PX4's offboard link sends
+to 14540.
 
 With a signing key the simulator signs as the app does. The key goes to it in a file only the user can read
 (``--signing-key-file``), deleted once the simulator is up, because any user of the machine can read a command line.
@@ -164,8 +166,7 @@ def simulator_args(
 class InProcessSimulator:
     """The built-in simulator in the app's own process and event loop, on loopback UDP as the child process is:
     ``sitl-stub`` built from the same arguments (:func:`simulator_args`; no signing), the same flight, record for
-    record. A campaign's flights use it: measured side by side, a flight takes about a quarter less wall time and CPU
-    than with a child process (no process to start, no hand-over between processes; docs/performance.md)."""
+    record. Lockstep flights use it (``offboard fly --speed max`` unsigned, a campaign's flights)."""
 
     def __init__(self, port: int, *, signing_key: bytes | None = None, **options: Any) -> None:
         if signing_key is not None:

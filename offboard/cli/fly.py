@@ -129,14 +129,21 @@ def run(args: argparse.Namespace) -> int:
         if url in forward[:i]:
             raise UserError(f"--forward {url} is given twice")
     link_options = _link_options(_sysid(args.sysid) if instance is None else instance + 1, forward, args.lockstep)
-    simulator = SimulatorOptions(
-        speed=args.speed, seed=args.seed, vehicle=args.vehicle, instance=instance, perfect_state=args.perfect_state
-    )
     if args.vehicle is not None:
         _check_vehicle(args.vehicle)
     if not args.armable_timeout > 0:
         raise UserError("--armable-timeout must be a positive number of seconds")
     signing_key = _signing_key(args)
+    simulator = SimulatorOptions(
+        speed=args.speed,
+        seed=args.seed,
+        vehicle=args.vehicle,
+        instance=instance,
+        perfect_state=args.perfect_state,
+        # In strict lockstep the app and the simulator take turns anyway: in one process the same flight costs
+        # about a third less (docs/performance.md). In real time the simulator keeps a core of its own.
+        in_process=args.speed == "max" and signing_key is None,
+    )
     if args.summary is not None and not args.summary.parent.is_dir():
         raise UserError(f"{args.summary}: folder {args.summary.parent} does not exist")
     log_path = args.log or Path("logs") / f"{Path(args.plan).stem}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"

@@ -40,7 +40,7 @@ class SimulatorOptions:
     faults: Mapping[str, str] = field(default_factory=dict)
     in_process: bool = False
     """In the app's own event loop (:class:`~offboard.builtin_sim.InProcessSimulator`) rather than a child
-    process: the same flight, for less; a campaign's flights."""
+    process: the same flight, for less; lockstep flights (``offboard fly --speed max``, a campaign's)."""
 
 
 @dataclass(frozen=True, slots=True)
