@@ -12,7 +12,8 @@ was measured:
 * ARM_DISARM: ``param1`` rounds to 1 (arm) or 0 (disarm); anything else is not acknowledged at all. ``param2`` =
   21196 forces it (skips the checks; disarms in the air). Arming needs a mode that allows arming and can run;
   disarming needs the vehicle landed. Refusals are TEMPORARILY_REJECTED; success or "already so" ACCEPTED.
-* Offboard signal: a SET_ATTITUDE_TARGET with an attitude or body rates, in any mode, fresh for COM_OF_LOSS_T.
+* Offboard signal: a SET_ATTITUDE_TARGET with an attitude or body rates, or a SET_POSITION_TARGET_LOCAL_NED with a
+  position, velocity or acceleration, in any mode, fresh for COM_OF_LOSS_T.
   When it goes stale while armed in OFFBOARD, the vehicle leaves OFFBOARD for COM_OBL_RC_ACT (0 = Position) and
   that becomes the user's mode. PX4 v1.15 SITL left OFFBOARD 1.49 s after the last setpoint with COM_OF_LOSS_T = 1 s:
   the fallback engages :data:`OFFBOARD_FALLBACK_DELAY` after the signal is lost.
@@ -289,7 +290,7 @@ class Commander:
     home: Vec3 = _ZERO
     home_yaw: float = 0.0
     offboard_at: float = -_INF  # last offboard proof of life
-    offboard_attitude: bool = False  # its flags, for base_mode
+    offboard_flags: int = 0  # the base_mode flags of the controllers its kind engages
     offboard_command: Command = None  # what OFFBOARD flies
     leg: Leg | None = None  # the AUTO target (None before any)
     yaw: float = 0.0  # heading held by the current mode
@@ -329,8 +330,8 @@ class Commander:
     def base_mode(self) -> int:
         """HEARTBEAT.base_mode: custom-mode flag, the mode's control flags, armed."""
         flags = _BASE_FLAGS.get(self.mode, _AUTO_FLAGS)
-        if self.mode is Mode.OFFBOARD and self.offboard_attitude:
-            flags |= _STABILIZE_FLAG
+        if self.mode is Mode.OFFBOARD:
+            flags |= self.offboard_flags
         return flags | _ARMED_FLAG if self.armed else flags
 
     def system_status(self, t: float) -> int:
@@ -584,11 +585,14 @@ def inject_failsafe(c: Commander, mode: Mode, sample: Sample) -> tuple[Commander
 
 
 def on_setpoint(c: Commander, setpoint: OffboardSetpoint, t: float) -> Commander:
-    """A SET_ATTITUDE_TARGET addressed to the vehicle: proof of life in any mode; flown only in OFFBOARD."""
+    """A SET_ATTITUDE_TARGET or SET_POSITION_TARGET_LOCAL_NED addressed to the vehicle: proof of life in any mode;
+    flown only in OFFBOARD. PX4's HEARTBEAT then flags STABILIZE for all but body rates (measured on v1.15: base_mode
+    17 in OFFBOARD with an attitude, a position, a velocity or an acceleration, 1 with body rates)."""
     if not setpoint.proof_of_life:
         return c
     command = setpoint.command if c.mode is Mode.OFFBOARD and setpoint.command is not None else c.offboard_command
-    return dataclasses.replace(c, offboard_at=t, offboard_attitude=setpoint.attitude, offboard_command=command)
+    flags = 0 if not setpoint.attitude and setpoint.body_rate else _STABILIZE_FLAG
+    return dataclasses.replace(c, offboard_at=t, offboard_flags=flags, offboard_command=command)
 
 
 def on_manual_control(c: Commander, t: float) -> Commander:

@@ -13,9 +13,11 @@ Fitted to a PX4 v1.15 SIH SITL (its estimate against SIH's ground truth, on the 
   correlation time of 1–2 s), and the velocity error another one, *not* the position error's derivative: PX4's
   estimated velocity disagrees with the rate of its own estimated position (hovering: 0.07–0.16 m/s, correlated over
   about a second). A controller that trusts both is pulled between them; that, more than the size of either error,
-  is what sets an offboard controller's error against PX4's estimate (12.6 cm RMS for this app's hover).
-* The height estimate also wanders slowly (standing still: −1.05 to +0.78 m over a minute): a first-order
-  Gauss–Markov bias on down with ``vertical_bias_std`` and ``vertical_bias_time_constant``.
+  is what sets an offboard controller's error against PX4's estimate (12.6 cm RMS for this app's hover), and the
+  east velocity error its largest part (PX4: 7.7–13.1 cm east, 3.7–7.3 north, 4.0–8.0 down).
+* The height estimate also wanders slowly: a first-order Gauss–Markov bias on down with ``vertical_bias_std`` and
+  ``vertical_bias_time_constant``, fitted in flight (RMS less its mean: 5.9 cm over 11 s, 10.7 cm over a 25–50 s
+  flight), where PX4's height errs less than standing still.
 * On top, a little white noise per sample (hovering: the estimate's second difference is 0.6–1.3 mm per 4 ms
   sample, the truth's 0.1–0.2 mm).
 

@@ -63,13 +63,17 @@ class RateCommand:
 
 @dataclass(frozen=True, slots=True)
 class PositionCommand:
-    """AUTO-mode setpoint in NED: NaN position components are not controlled (their velocity is the target);
-    velocity is feed-forward where the position is set (NaN = 0). NaN yaw holds the heading found when position
-    control began."""
+    """A setpoint for the position controller in NED (PX4's ``trajectory_setpoint``: AUTO modes, or OFFBOARD's
+    position targets): NaN position components are not controlled (their velocity is the target); velocity is
+    feed-forward where the position is set (NaN = 0), and where neither is, the acceleration alone drives the axis.
+    The acceleration is feed-forward (NaN = none). NaN yaw holds the heading found when position control began,
+    turning it at ``yaw_rate`` (rad/s) when that is finite."""
 
     position: Vec3
     velocity: Vec3 = (0.0, 0.0, 0.0)
     yaw: float = _NAN
+    acceleration: Vec3 = (_NAN, _NAN, _NAN)
+    yaw_rate: float = _NAN
 
 
 Command = AttitudeCommand | RateCommand | PositionCommand | None
@@ -186,6 +190,9 @@ class Plant:
     def _run_position(self, cmd: PositionCommand) -> None:
         self._pos_due = False
         s = self._state
+        turning = cmd.yaw_rate == cmd.yaw_rate
+        if cmd.yaw != cmd.yaw and turning:
+            self._held_yaw = quat.wrap_pi(self._held_yaw + cmd.yaw_rate * self._pos_dt)
         yaw = self._held_yaw if cmd.yaw != cmd.yaw else cmd.yaw
         out, self._pos_state = self._pos.update(
             self._pos_state,
@@ -198,10 +205,11 @@ class Plant:
             self.hover_thrust,
             self._pos_dt,
             landed=self._on_ground,
+            acceleration_sp=cmd.acceleration,
         )
         self._att_sp_q = out.q_sp
         self._thrust_sp = _clamp01(out.thrust)
-        self._yaw_ff = _NAN
+        self._yaw_ff = cmd.yaw_rate if turning else _NAN
 
     def _physics(self, s: BodyState) -> None:
         af = self.config.airframe
@@ -272,6 +280,11 @@ class Plant:
     def motor_outputs(self) -> Motors:
         """Rotor outputs 0..1 after motor lag (PX4 quad-X order)."""
         return self._u
+
+    @property
+    def motor_commands(self) -> Motors:
+        """Rotor commands 0..1 from the mixer, before motor lag (PX4 quad-X order): PX4's actuator outputs."""
+        return self._u_cmd
 
     @property
     def attitude_setpoint_q(self) -> Quat:

@@ -109,8 +109,11 @@ class PositionController:
         hover_thrust: float,
         dt: float,
         landed: bool = False,
+        acceleration_sp: Vec3 = (math.nan, math.nan, math.nan),
     ) -> tuple[PositionOutput, PositionControlState]:
-        """One control step; NaN position components are not controlled, NaN velocity components mean zero."""
+        """One control step; NaN position components are not controlled, NaN velocity components mean zero where
+        the position is controlled; an axis with neither is left to the acceleration feed-forward (NaN: none), as
+        PX4's ``PositionControl`` adds its velocity loop's output only where that is finite."""
         g = self.gains
         kp = (g.xy_p, g.xy_p, g.z_p)
         vel_pos = [0.0, 0.0, 0.0]
@@ -128,8 +131,13 @@ class PositionController:
         integral = (integral[0], integral[1], iz)
         kv = (g.xy_vel_p, g.xy_vel_p, g.z_vel_p)
         kd = (g.xy_vel_d, g.xy_vel_d, g.z_vel_d)
-        err = [vsp[k] - velocity[k] for k in range(3)]
-        acc = [kv[k] * err[k] + integral[k] - kd[k] * acceleration[k] for k in range(3)]
+        free = [not _finite(position_sp[k]) and not _finite(velocity_sp[k]) for k in range(3)]
+        err = [0.0 if free[k] else vsp[k] - velocity[k] for k in range(3)]
+        acc = [
+            (0.0 if free[k] else kv[k] * err[k] + integral[k] - kd[k] * acceleration[k])
+            + (acceleration_sp[k] if _finite(acceleration_sp[k]) else 0.0)
+            for k in range(3)
+        ]
 
         # acceleration -> thrust vector (PositionControl::_accelerationControl)
         bz = (-acc[0], -acc[1], _G - acc[2])

@@ -146,3 +146,8 @@ def from_two_vectors(src: Vec3, dst: Vec3) -> Quat:
 
 def from_yaw(yaw: float) -> Quat:
     return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+def wrap_pi(angle: float) -> float:
+    """``angle`` (rad) in [-π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

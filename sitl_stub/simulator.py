@@ -276,6 +276,8 @@ class Simulator:
         self._task: asyncio.Task[None] | None = None
         self._handlers = {
             mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
+            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._on_set_position_target_local_ned,
+            mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: self._on_set_position_target_global_int,
             mavlink.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
             mavlink.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
             mavlink.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
@@ -302,7 +304,7 @@ class Simulator:
         if isinstance(self._clock, LockstepClock):
             self._clock.poll = self._endpoint.poll
             self._clock.sent_any = lambda: self._endpoint.heartbeat_out
-            self._clock.remind = lambda: self._endpoint.send([streams.heartbeat(self._telemetry())])
+            self._clock.remind = lambda: self._endpoint.send([streams.heartbeat(self.telemetry())])
         self._task = asyncio.get_running_loop().create_task(self._run(), name="sitl-stub")
 
     async def _open(self, link: _Link, port: int) -> None:
@@ -446,7 +448,7 @@ class Simulator:
         tel = None
         if due or texts:
             out = self._onboard.texts(texts)
-            tel = self._telemetry()
+            tel = self.telemetry()
             lockstep_id = self._lockstep_id
             sync = False
             for stream in due:
@@ -458,7 +460,7 @@ class Simulator:
             if blind:
                 gcs_due = [s for s in gcs_due if s.msg_id not in streams.NEED_ATTITUDE]
             if gcs_due or texts:
-                tel = tel or self._telemetry()
+                tel = tel or self.telemetry()
                 gcs.send([*gcs.texts(texts), *(stream.encode(tel) for stream in gcs_due)])
         plant.advance(TICK_S)
         self._time_us = now_us + TICK_US
@@ -469,7 +471,8 @@ class Simulator:
         p, e = self._plant, self.estimate
         return Sample(self._time_us * 1e-6, e.p, e.v, e.q, p.on_ground, p.attitude_setpoint_q, p.thrust_setpoint)
 
-    def _telemetry(self) -> streams.Telemetry:
+    def telemetry(self) -> streams.Telemetry:
+        """What the vehicle reports now: the input of every message it sends (:class:`sitl_stub.streams.Telemetry`)."""
         p = self._plant
         return streams.Telemetry(
             self._time_us,
@@ -484,6 +487,7 @@ class Simulator:
             self._origin,
             self._epoch_us,
             0 if self._estimator is None else self._estimator.reset_counter,
+            p.motor_commands,
         )
 
     # --- receiving -----------------------------------------------------------------------------------------------
@@ -507,17 +511,69 @@ class Simulator:
         self.counters.foreign += 1
         return False
 
-    def _on_set_attitude_target(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
+    def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
+        """Whether a setpoint message is addressed to this vehicle (or to all), counted either way."""
         if msg.target_system not in (0, self.sysid) or msg.target_component not in (0, COMPID):
             self.counters.foreign += 1
-            return
+            return False
         self.counters.setpoints += 1
+        return True
+
+    def _on_set_attitude_target(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
+        if not self._for_us(msg):
+            return
         if not self._answer_on_arrival:
             self._clock.answer()
         if not self._fwdextsp:
             return
         rates = (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate)
         sp = setpoint.decode(msg.type_mask, tuple(msg.q), rates, msg.thrust, _thrust_body(msg))
+        self._commander = commander.on_setpoint(self._commander, sp, self._time_us * 1e-6)
+
+    def _on_set_position_target_local_ned(
+        self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link
+    ) -> None:
+        if not self._for_us(msg) or not self._fwdextsp:
+            return
+        sp = setpoint.decode_position_target(
+            msg.coordinate_frame,
+            msg.type_mask,
+            (msg.x, msg.y, msg.z),
+            (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz),
+            msg.yaw,
+            msg.yaw_rate,
+            self.estimate.q,
+        )
+        self._on_position_target(sp)
+
+    def _on_set_position_target_global_int(
+        self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link
+    ) -> None:
+        if not self._for_us(msg) or not self._fwdextsp:
+            return
+        sp = setpoint.decode_position_target_global(
+            msg.coordinate_frame,
+            msg.type_mask,
+            (msg.lat_int, msg.lon_int),
+            msg.alt,
+            (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz),
+            msg.yaw,
+            msg.yaw_rate,
+            self._origin,  # PX4's EKF has its origin within seconds of boot, long before it is ready
+            self._origin.alt - self._commander.home[2],
+        )
+        self._on_position_target(sp)
+
+    def _on_position_target(self, sp: setpoint.OffboardSetpoint) -> None:
+        """A decoded position target: PX4's refusal said on every link a ground station was heard on, or the
+        setpoint to the commander."""
+        if sp.refusal is not None:
+            texts = self._statustext(mavlink.MAV_SEVERITY_CRITICAL, sp.refusal + "\t")
+            for each in self._links:
+                each.send(each.texts(texts))
+            return
         self._commander = commander.on_setpoint(self._commander, sp, self._time_us * 1e-6)
 
     def _on_heartbeat(self, msg: mavlink.MAVLink_message, src: tuple[int, int], link: _Link) -> None:
@@ -609,7 +665,7 @@ class Simulator:
         stream = streams.BY_ID.get(msg_id)
         if stream is None:
             return [], Result.DENIED
-        return [stream.encode(self._telemetry())], Result.ACCEPTED
+        return [stream.encode(self.telemetry())], Result.ACCEPTED
 
     def _statustext(self, severity: int, text: str) -> list[mavlink.MAVLink_message]:
         """STATUSTEXT, in 50-character chunks sharing an id when longer (a chunk shorter than 50 ends the text)."""
@@ -719,6 +775,11 @@ def _on_the_estimate(command: PositionCommand, estimator: Estimator) -> Position
     p, v = command.position, command.velocity
     return PositionCommand(
         (p[0] - dp[0], p[1] - dp[1], p[2] - dp[2]),
-        tuple((0.0 if x != x else x) - d for x, d in zip(v, dv, strict=True)),  # type: ignore[arg-type]
+        tuple(  # type: ignore[arg-type]
+            math.nan if x != x and y != y else (0.0 if x != x else x) - d  # an axis with neither stays free
+            for x, y, d in zip(v, p, dv, strict=True)
+        ),
         command.yaw,
+        command.acceleration,
+        command.yaw_rate,
     )

@@ -3,17 +3,23 @@ built from the simulator's state at one control tick.
 
 Rates follow ``Mavlink::configure_streams_to_default`` for MAVLINK_MODE_ONBOARD and what a real v1.15 SIH SITL sent
 with no requests (ATTITUDE 100 Hz; ATTITUDE_QUATERNION, GLOBAL_POSITION_INT, HIGHRES_IMU 50; LOCAL_POSITION_NED,
-ODOMETRY 30; ATTITUDE_TARGET, ALTITUDE, VFR_HUD, TIMESYNC 10; SYS_STATUS, EXTENDED_SYS_STATE 5; SYSTEM_TIME 1;
-HOME_POSITION, BATTERY_STATUS 0.5; HEARTBEAT 1 Hz, fixed). GPS_RAW_INT, AUTOPILOT_VERSION, GPS_GLOBAL_ORIGIN and
-HIL_STATE_QUATERNION (the ground truth, PX4's GROUND_TRUTH stream of SIH's truth) exist but are off until asked
-for (REQUEST_MESSAGE or SET_MESSAGE_INTERVAL). Contents follow PX4's ``streams/*.hpp``; notably ODOMETRY is
-in LOCAL_NED with NED velocity, HIGHRES_IMU.abs_pressure is in Pa as v1.15 writes it, and ATTITUDE_TARGET always
-has type_mask 0 with ``q`` zero until there has been an attitude setpoint.
+ODOMETRY 30; ATTITUDE_TARGET, ALTITUDE, VFR_HUD, TIMESYNC, SERVO_OUTPUT_RAW, DISTANCE_SENSOR 10; GPS_RAW_INT 8 (SIH's
+GPS rate: PX4 sends it as each fix comes); SYS_STATUS, EXTENDED_SYS_STATE 5; SYSTEM_TIME, SCALED_PRESSURE,
+ESTIMATOR_STATUS, MISSION_CURRENT, PING 1; HOME_POSITION, BATTERY_STATUS 0.5; HEARTBEAT 1 Hz, fixed).
+AUTOPILOT_VERSION, GPS_GLOBAL_ORIGIN and HIL_STATE_QUATERNION (the ground truth, PX4's GROUND_TRUTH stream of SIH's
+truth) exist but are off until asked for (REQUEST_MESSAGE or SET_MESSAGE_INTERVAL). Contents follow PX4's
+``streams/*.hpp``; notably ODOMETRY is in LOCAL_NED with NED velocity, HIGHRES_IMU.abs_pressure is in Pa as v1.15
+writes it, and ATTITUDE_TARGET always has type_mask 0 with ``q`` zero until there has been an attitude setpoint.
 
 The ground-station link (PX4 SITL's ``mavlink start -u 18570`` in normal mode, plus the 50 Hz streams
 ``px4-rc.mavlink`` adds) gets fewer messages, as a v1.15 SIH SITL sent them: LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
-ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET 50 Hz; GPS_RAW_INT 5; VFR_HUD 4; HEARTBEAT, SYS_STATUS,
-EXTENDED_SYS_STATE, ALTITUDE 1; HOME_POSITION, BATTERY_STATUS 0.5; no HIGHRES_IMU, ODOMETRY, TIMESYNC or SYSTEM_TIME.
+ATTITUDE, ATTITUDE_QUATERNION, ATTITUDE_TARGET, SERVO_OUTPUT_RAW 50 Hz; GPS_RAW_INT 5; VFR_HUD 4; HEARTBEAT, SYS_STATUS,
+EXTENDED_SYS_STATE, ALTITUDE, SCALED_PRESSURE, MISSION_CURRENT 1; HOME_POSITION, BATTERY_STATUS, DISTANCE_SENSOR,
+ESTIMATOR_STATUS 0.5; PING 0.1; no HIGHRES_IMU, ODOMETRY, TIMESYNC or SYSTEM_TIME.
+
+Not sent, though PX4 v1.15 SIH sends them: POSITION_TARGET_LOCAL_NED and POSITION_TARGET_GLOBAL_INT (PX4's
+trajectory setpoint, none in OFFBOARD attitude or rates), VIBRATION, OPEN_DRONE_ID_LOCATION and _SYSTEM, and the
+development dialect's LINK_NODE_STATUS, TIME_ESTIMATE_TO_TARGET, EVENT, CURRENT_EVENT_SEQUENCE and CURRENT_MODE.
 
 A stream is due at a tick when the tick's time has reached its next due time; each send moves that on by one
 interval, so a 100 Hz stream on the 250 Hz tick goes out at 0, 12, 20, 32, 40 ms ... (100 Hz on average, every sample
@@ -29,6 +35,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_stub import quat
+from sitl_stub.battery import CURRENT_CA, BatteryReading, battery_reading
 from sitl_stub.commander import Commander
 from sitl_stub.geo import GeoOrigin
 from sitl_stub.rigid_body import BodyState
@@ -71,9 +78,6 @@ _HEALTH = (
 )
 _PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
-# A fully charged 4S pack that does not drain (PX4 SITL's simulated battery drains; this one does not).
-BATTERY_CELLS = 4
-CELL_VOLTAGE_MV = 4050
 # Earth's field at the default origin (NED, gauss): 0.54 G, inclination 70 deg, declination -14 deg.
 MAG_FIELD_NED: Vec3 = (0.179, -0.045, 0.507)
 _FIELDS_UPDATED = 0x1BFF  # HIGHRES_IMU: accel, gyro, mag, abs pressure, pressure alt, temperature
@@ -86,7 +90,7 @@ _MAX_INTERVAL_US = 2**31 - 1  # MESSAGE_INTERVAL.interval_us is an int32
 class Telemetry:
     """What the vehicle reports at one tick: time since boot (µs), the estimate (the true state when the vehicle's
     estimator is off), the truth and its acceleration, the IMU's specific force, the commander, the controllers'
-    setpoints, the frame origin, and how many times the estimate has been reset."""
+    setpoints, the frame origin, how many times the estimate has been reset, and the mixer's rotor commands (0..1)."""
 
     time_us: int
     state: BodyState
@@ -100,6 +104,7 @@ class Telemetry:
     origin: GeoOrigin
     unix_epoch_us: int = 0
     reset_counter: int = 0
+    motor_commands: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 Encoder = Callable[[Telemetry], mavlink.MAVLink_message]
@@ -116,10 +121,15 @@ def sys_status(t: Telemetry) -> mavlink.MAVLink_message:
     c, now = t.commander, t.time_us * 1e-6
     present = _PRESENT | _GPS if c.ready(now) else _PRESENT
     health = _HEALTH | _PREARM if c.can_arm(now) else _HEALTH
-    voltage = BATTERY_CELLS * CELL_VOLTAGE_MV
+    b = _battery(t)
     return mavlink.MAVLink_sys_status_message(
-        present, present | _ENABLED_EXTRA, health, 200, voltage, -1, 100, 0, 0, 0, 0, 0, 0
+        present, present | _ENABLED_EXTRA, health, 200, b.voltage_mv, CURRENT_CA, b.remaining_pct, 0, 0, 0, 0, 0, 0
     )
+
+
+def _battery(t: Telemetry) -> BatteryReading:
+    c = t.commander
+    return battery_reading(t.time_us * 1e-6 - c.armed_at if c.armed else None, t.thrust_setpoint)
 
 
 def extended_sys_state(t: Telemetry) -> mavlink.MAVLink_message:
@@ -197,7 +207,9 @@ def global_position_int(t: Telemetry) -> mavlink.MAVLink_message:
 
 
 def gps_raw_int(t: Telemetry) -> mavlink.MAVLink_message:
-    s = t.state
+    """The receiver's fix, from boot: where the vehicle truly is (SIH's GPS adds its noise to the truth; the stub
+    adds none), with the accuracies and satellite count a v1.15 SIH sends."""
+    s = t.truth
     lat, lon, alt = t.origin.to_global(*s.p)
     v = s.v
     speed = math.hypot(v[0], v[1])
@@ -208,30 +220,31 @@ def gps_raw_int(t: Telemetry) -> mavlink.MAVLink_message:
         round(lat * 1e7),
         round(lon * 1e7),
         round(alt * 1000.0),
-        70,
-        100,
+        70,  # eph, HDOP x 100
+        110,  # epv, VDOP x 100
         round(speed * 100.0),
         cog,
-        16,
+        10,
         round(alt * 1000.0),
-        500,
-        800,
-        200,
+        900,  # h_acc, mm
+        1780,  # v_acc, mm
+        400,  # vel_acc, mm/s
         0,
         0,
     )
 
 
-def _pressure_pa(alt: float) -> float:
-    """ISA static pressure at ``alt`` m AMSL."""
-    return 101325.0 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+def _barometer(t: Telemetry) -> tuple[float, float, float]:
+    """(altitude m AMSL, ISA static pressure Pa, ISA temperature °C) at the estimate's height."""
+    alt = t.origin.alt - t.state.p[2]
+    return alt, 101325.0 * (1.0 - 2.25577e-5 * alt) ** 5.25588, 15.0 - 0.0065 * alt
 
 
 def highres_imu(t: Telemetry) -> mavlink.MAVLink_message:
     s = t.state
     a, w = t.specific_force, s.w
     m = quat.rotate_inv(s.q, MAG_FIELD_NED)
-    alt = t.origin.alt - s.p[2]
+    alt, pressure, temperature = _barometer(t)
     return mavlink.MAVLink_highres_imu_message(
         t.time_us,
         a[0],
@@ -243,10 +256,10 @@ def highres_imu(t: Telemetry) -> mavlink.MAVLink_message:
         m[0],
         m[1],
         m[2],
-        _pressure_pa(alt),
+        pressure,
         0.0,
         alt,
-        15.0 - 0.0065 * alt,
+        temperature,
         _FIELDS_UPDATED,
         0,
     )
@@ -311,17 +324,17 @@ def gps_global_origin(t: Telemetry) -> mavlink.MAVLink_message:
 
 
 def battery_status(t: Telemetry) -> mavlink.MAVLink_message:
-    cells = (CELL_VOLTAGE_MV,) * BATTERY_CELLS + (65535,) * (10 - BATTERY_CELLS)
+    b = _battery(t)
     return mavlink.MAVLink_battery_status_message(
         0,
         mavlink.MAV_BATTERY_FUNCTION_ALL,
         mavlink.MAV_BATTERY_TYPE_LIPO,
         32767,
-        cells,
+        (b.voltage_mv,) + (65535,) * 9,  # PX4 v1.15 gives the pack's voltage in the first cell, no cells
+        CURRENT_CA,
+        0,
         -1,
-        -1,
-        -1,
-        100,
+        b.remaining_pct,
         0,
         mavlink.MAV_BATTERY_CHARGE_STATE_OK,
         (0, 0, 0, 0),
@@ -362,6 +375,95 @@ def _int16(x: float) -> int:
     return max(-32768, min(32767, int(x)))
 
 
+def scaled_pressure(t: Telemetry) -> mavlink.MAVLink_message:
+    """The barometer HIGHRES_IMU reports, in hPa and c°C (PX4 v1.15 SIH at its 32 m home: 1009.36 hPa, 1479)."""
+    _, pressure, temperature = _barometer(t)
+    return mavlink.MAVLink_scaled_pressure_message(
+        t.time_us // 1000, pressure / 100.0, 0.0, round(temperature * 100.0), 0
+    )
+
+
+DISTANCE_MAX_CM = 10_000  # SIH_DISTSNSR_MAX: 100 m
+
+
+def distance_sensor(t: Telemetry) -> mavlink.MAVLink_message:
+    """SIH's downward laser (``Sih::send_dist_snsr``): the true height over the flat ground along the body's z axis,
+    as the LightWare LW20 it copies reads beyond its range (655.35 m) and never below the ground; in cm, truncated
+    as PX4's stream casts it."""
+    s = t.truth
+    height = -s.p[2]
+    x, y = s.q[1], s.q[2]
+    down_z = 1.0 - 2.0 * (x * x + y * y)  # the body z axis's down component: cos(roll) cos(pitch)
+    cm = height * 100.0 / down_z if down_z > 0.0 else math.inf
+    current = 65535 if cm > DISTANCE_MAX_CM else max(0, int(cm + 1e-6))  # not 399 for 399.99999999999994
+    return mavlink.MAVLink_distance_sensor_message(
+        t.time_us // 1000,
+        0,
+        DISTANCE_MAX_CM,
+        current,
+        mavlink.MAV_DISTANCE_SENSOR_LASER,
+        0,
+        mavlink.MAV_SENSOR_ROTATION_PITCH_270,
+        0,
+    )
+
+
+PWM_DISARMED, PWM_MIN, PWM_MAX = 900, 1000, 2000  # PX4 SIH's PWM_MAIN_DIS, _MIN, _MAX
+
+
+def servo_output_raw(t: Telemetry) -> mavlink.MAVLink_message:
+    """PX4's actuator outputs as PWM: the four rotors' commands mapped onto 1000-2000 µs while armed, every channel at
+    the disarmed 900 otherwise; the twelve unused channels at 900 always (as PX4 v1.15 SIH sends them)."""
+    if t.commander.armed:
+        rotors = tuple(int(PWM_MIN + (PWM_MAX - PWM_MIN) * min(1.0, max(0.0, u))) for u in t.motor_commands)
+    else:
+        rotors = (PWM_DISARMED,) * 4
+    return mavlink.MAVLink_servo_output_raw_message(t.time_us & 0xFFFFFFFF, 0, *rotors, *(PWM_DISARMED,) * 12)
+
+
+ESTIMATOR_FUSED = 895
+"""ESTIMATOR_STATUS.flags once GPS is fused: attitude, horizontal and vertical velocity, relative and absolute
+horizontal position, absolute vertical position, height above ground, and both predicted horizontal positions."""
+ESTIMATOR_BARO, ESTIMATOR_BOOT = 228, 192  # before it: baro height and vertical velocity from 2 s, none before
+BARO_FUSED_S = 2.0
+
+
+def estimator_status(t: Telemetry) -> mavlink.MAVLink_message:
+    """EKF2's status as PX4 v1.15 SIH reports it (tier parameters): flags and the reported accuracies from PX4; the
+    stub has no innovations, so its test ratios are PX4's typical hovering ones. Before GPS fusion (the end of the
+    warm-up, where the estimate resets) the horizontal accuracy grows as PX4's dead reckoning did (1.5 m at 1.2 s,
+    13.5 m at 7.2 s)."""
+    now = t.time_us * 1e-6
+    if t.commander.ready(now):
+        return mavlink.MAVLink_estimator_status_message(
+            t.time_us, ESTIMATOR_FUSED, 0.08, 0.04, 0.05, 0.1, 0.002, 0.0, 0.3, 0.05
+        )
+    baro = now >= BARO_FUSED_S
+    return mavlink.MAVLink_estimator_status_message(
+        t.time_us,
+        ESTIMATOR_BARO if baro else ESTIMATOR_BOOT,
+        _NAN,
+        _NAN,
+        0.13 if baro else _NAN,
+        0.0,
+        0.02,
+        0.0,
+        1.2 * max(now, 1.0) ** 1.2,
+        0.1 if baro else 5.0,
+    )
+
+
+def mission_current(t: Telemetry) -> mavlink.MAVLink_message:
+    """No mission (the stub keeps none): item 0 of 65535 (UINT16_MAX, "no mission"), state and mode unknown."""
+    return mavlink.MAVLink_mission_current_message(0, 65535, 0, 0)
+
+
+def ping(t: Telemetry) -> mavlink.MAVLink_message:
+    """PX4's latency probe to everyone on the link (target 0/0); PX4 counts its sends, the stub numbers each by the
+    second it goes out in (the same count at the onboard link's 1 Hz)."""
+    return mavlink.MAVLink_ping_message(t.time_us, (t.time_us // 1_000_000) & 0xFFFFFFFF, 0, 0)
+
+
 def autopilot_version(t: Telemetry) -> mavlink.MAVLink_message:
     zeros = (0,) * 8
     return mavlink.MAVLink_autopilot_version_message(
@@ -392,10 +494,16 @@ STREAMS: tuple[Stream, ...] = (
     Stream(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, 50.0, local_position_ned),
     Stream(mavlink.MAVLINK_MSG_ID_ODOMETRY, 30.0, 0.0, odometry),
     Stream(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0, 50.0, global_position_int),
-    Stream(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 0.0, 5.0, gps_raw_int),
+    Stream(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 8.0, 5.0, gps_raw_int),
     Stream(mavlink.MAVLINK_MSG_ID_ALTITUDE, 10.0, 1.0, altitude),
     Stream(mavlink.MAVLINK_MSG_ID_VFR_HUD, 10.0, 4.0, vfr_hud),
     Stream(mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0, 50.0, attitude_target),
+    Stream(mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, 10.0, 50.0, servo_output_raw),
+    Stream(mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR, 10.0, 0.5, distance_sensor),
+    Stream(mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE, 1.0, 1.0, scaled_pressure),
+    Stream(mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS, 1.0, 0.5, estimator_status),
+    Stream(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0, 1.0, mission_current),
+    Stream(mavlink.MAVLINK_MSG_ID_PING, 1.0, 0.1, ping),
     Stream(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0.0, 0.0, autopilot_version),
     Stream(mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, 0.0, 0.0, hil_state_quaternion),
     Stream(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0.0, 0.0, gps_global_origin),

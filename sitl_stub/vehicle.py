@@ -136,13 +136,13 @@ class Estimator:
 
     enabled: bool = True
     startup_offset_std: Vec3 = (5.0, 5.0, 1.0)  # m per NED axis: the estimate before GPS fusion (reset at warm-up end)
-    position_error_std: Vec3 = (0.045, 0.065, 0.07)  # m per NED axis: the position error, Gauss-Markov
+    position_error_std: Vec3 = (0.05, 0.075, 0.035)  # m per NED axis: the position error, Gauss-Markov
     position_error_time_constant: float = field(default=1.3, metadata=_POSITIVE)  # s
-    velocity_error_std: Vec3 = (0.055, 0.115, 0.09)  # m/s per NED axis: the velocity error, apart from the position's
+    velocity_error_std: Vec3 = (0.065, 0.15, 0.078)  # m/s per NED axis: the velocity error, apart from the position's
     velocity_error_time_constant: float = field(default=0.9, metadata=_POSITIVE)  # s
     position_noise_std: float = 0.001  # m per axis, white per tick
     velocity_noise_std: float = 0.003  # m/s per axis, white per tick
-    vertical_bias_std: float = 0.2  # m: the slow wander of the height estimate (Gauss-Markov)
+    vertical_bias_std: float = 0.16  # m: the slow wander of the height estimate (Gauss-Markov)
     vertical_bias_time_constant: float = field(default=20.0, metadata=_POSITIVE)  # s
 
 

@@ -147,6 +147,7 @@ def test_a_plan_flies_through_loss_latency_and_jitter_within_its_bound(tmp_path,
         started=started,
         then=lambda: stubs.append(started(_stub(app_port, *sim))),
     )
+    assert stubs, f"the app ended before its link was open: {flown.stderr[-2000:]}"
     stop_process(stubs[0])
     report = stubs[0].stdout.read().decode() if stubs[0].stdout else ""
     assert flown.returncode == 0, flown.stderr[-2000:]

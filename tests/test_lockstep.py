@@ -253,14 +253,14 @@ def _flight(log) -> list[object]:
 
 
 @pytest.mark.slow
-def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_in_a_worker_and_with_connect(
+def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_with_a_child_process_and_with_connect(
     tmp_path, caplog, started
 ):
-    """``offboard fly --speed max`` alone (the simulator a child process, UDP between the two); then, all at once on
-    a machine loaded past its cores, the same again, the flight as a campaign's worker flies it
-    (:func:`offboard.flight.session.fly_plan` with the simulator in the test's own event loop), and ``offboard fly
-    --connect URL --lockstep`` against ``sitl-stub --speed lockstep`` started by hand: one flight, record for
-    record."""
+    """``offboard fly --speed max`` alone (the simulator in the app's event loop, UDP between the two); then, all at
+    once on a machine loaded past its cores, the same again, the flight with the simulator a child process
+    (:func:`offboard.flight.session.fly_plan` from the test, as a signed ``offboard fly --speed max`` flies), and
+    ``offboard fly --connect URL --lockstep`` against ``sitl-stub --speed lockstep`` started by hand: one flight,
+    record for record."""
     quiet, loaded, connected = tmp_path / "quiet", tmp_path / "loaded", tmp_path / "connected"
     quiet.mkdir(), loaded.mkdir(), connected.mkdir()
     plan = PLANS / "hover.toml"
@@ -274,20 +274,20 @@ def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_in_a
         with sim_out.open("w") as out:
             started(subprocess.Popen([*sim, "--seed", "3"], stdout=out, stderr=subprocess.STDOUT))
 
-    # each flight keeps about one core busy (its two processes take turns): with a busy loop on every core but one,
-    # two more processes than cores want the CPU, and every flight is preempted at random
+    # each flight keeps about one core busy (in one process, or two taking turns): three flights and a busy loop on
+    # every core but two are one more than the cores, and every flight is preempted at random
     # (a busy loop ends when its parent does, so a killed test leaves none)
     burn = "import os\nparent = os.getppid()\nwhile os.getppid() == parent: pass"
-    burners = [started(subprocess.Popen([sys.executable, "-c", burn])) for _ in range((os.cpu_count() or 2) - 1)]
-    worker_log = tmp_path / "worker.mcap"
-    setup = FlightSetup(simulator=SimulatorOptions(speed="max", seed=3, in_process=True))
+    burners = [started(subprocess.Popen([sys.executable, "-c", burn])) for _ in range((os.cpu_count() or 2) - 2)]
+    child_log = tmp_path / "child.mcap"
+    setup = FlightSetup(simulator=SimulatorOptions(speed="max", seed=3, in_process=False))
     try:
         with ThreadPoolExecutor(2) as threads:
             second = threads.submit(fly, loaded, plan, "--speed", "max", "--seed", "3", on_start=started)
             url = f"udpin://127.0.0.1:{port}"
             third = threads.submit(fly_connected, connected, plan, url, "--lockstep", started=started, then=start_sim)
             with caplog.at_level(logging.ERROR, logger="asyncio"):
-                assert asyncio.run(fly_plan(load_plan(plan), worker_log, setup)).completed
+                assert asyncio.run(fly_plan(load_plan(plan), child_log, setup)).completed
             second, third = second.result(), third.result()
     finally:
         for burner in burners:
@@ -296,7 +296,7 @@ def test_a_seed_gives_the_same_whole_flight_bit_for_bit_on_a_loaded_machine_in_a
     assert second.returncode == 0, second.stderr[-2000:]
     assert third.returncode == 0, third.stderr[-2000:]
     assert "real time" not in sim_out.read_text()  # the simulator never stopped stepping
-    a, b, c, d = _flight(first.log), _flight(second.log), _flight(worker_log), _flight(third.log)
+    a, b, c, d = _flight(first.log), _flight(second.log), _flight(child_log), _flight(third.log)
     assert len(a) == len(b) == len(c) == len(d) and a == b and a == c and a == d
     assert first.summary["rms_position_error_m"] == second.summary["rms_position_error_m"]
     kinds = [fields["kind"] for name, fields in a if name == "EventRecord"]

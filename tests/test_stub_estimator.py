@@ -6,11 +6,13 @@ each other, white noise and a slowly wandering height; ``--perfect-state`` repor
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import statistics
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from test_stub_pymavlink import is_type, stub
@@ -84,9 +86,51 @@ def test_the_height_wanders_slowly():
     biases = [est.step(float(k), STILL).p[2] for k in range(20_000)]  # 1 Hz over 1000 correlation times
     assert 0.9 * config.vertical_bias_std < statistics.pstdev(biases) < 1.1 * config.vertical_bias_std
     assert abs(statistics.fmean(biases)) < 0.05
-    # slow: a second apart, the height error has barely moved (0.2 m std over 20 s correlation: 0.05 m mean step)
+    # slow: a second apart, the height error has barely moved (0.16 m std over 20 s correlation: 0.04 m mean step)
     steps = [abs(b - a) for a, b in itertools.pairwise(biases)]
     assert statistics.fmean(steps) < 0.07
+
+
+PX4_IN_FLIGHT = {
+    ("position horizontal", 30.0): (0.058, 0.19),
+    ("position down", 30.0): (0.107, 0.35),
+    ("position down", 11.0): (0.059, 0.29),
+    ("velocity horizontal", 11.0): (0.094, 0.22),
+    ("velocity down", 11.0): (0.070, 0.14),
+}
+"""(Geometric mean, log standard deviation) of PX4 v1.15 SIH's estimate minus its truth with the PX4 tier's EKF2
+parameters, RMS less its mean over a window of the given length (s), in flight: over 30 s, whole flights of the app
+(25-50 s: hover on three boots, circle on two, figure-8, waypoints) read from their logs' truth, north and east
+pooled; over 11 s, the climb and hover of ``conformance/test_flight.py`` in twelve flights. docs/fidelity.md has
+the figures."""
+
+
+@functools.cache
+def _standing_still(seed: int) -> np.ndarray:
+    """The default estimate's (x, y, z, vx, vy, vz) at 50 Hz of a vehicle standing still, from 20 s after start
+    (the processes near their stationary spread, as after a warm-up) for 30 s."""
+    est, dt = Estimator(ON, seed=seed, ready_at=0.0), 0.02
+    samples = [est.step(k * dt, STILL) for k in range(round(50.0 / dt))][round(20.0 / dt) :]
+    return np.asarray([(*s.p, *s.v) for s in samples])
+
+
+def _window_error(name: str, seed: int, window_s: float) -> float:
+    """RMS less the mean of ``name`` over the first ``window_s`` of :func:`_standing_still`."""
+    sd = _standing_still(seed)[: round(window_s / 0.02)].std(axis=0)
+    if name.endswith("horizontal"):
+        k = 0 if name.startswith("position") else 3
+        return float(np.hypot(sd[k], sd[k + 1]) / math.sqrt(2.0))
+    return float(sd[{"position down": 2, "velocity down": 5}[name]])
+
+
+@pytest.mark.parametrize(("name", "window_s"), list(PX4_IN_FLIGHT), ids=lambda v: str(v).replace(" ", "_"))
+def test_the_estimate_errs_as_px4s_does_in_flight(name: str, window_s: float):
+    """Over forty seeds, the stub's error has PX4's typical size within PX4's own flight-to-flight spread (one
+    log standard deviation): the size of one flight is a draw, so the model is held to PX4 by its mean."""
+    figures = [_window_error(name, seed, window_s) for seed in range(40)]
+    stub = math.exp(statistics.fmean(math.log(f) for f in figures))
+    px4, spread = PX4_IN_FLIGHT[name, window_s]
+    assert px4 / math.exp(spread) < stub < px4 * math.exp(spread), (stub, px4)
 
 
 def test_attitude_and_rates_are_reported_true():

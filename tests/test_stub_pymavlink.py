@@ -131,6 +131,15 @@ async def stub(
         client.close()
 
 
+async def arm_in_hold_once_ready(client: Client) -> None:
+    """Wait for the pre-arm checks, then arm where the stub boots, in Hold on the ground (PX4 arms there); the ack
+    must be ACCEPTED."""
+    ready = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    await client.receive(lambda m: m.get_type() == "SYS_STATUS" and m.onboard_control_sensors_health & ready)
+    client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert (await client.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)).result == mavlink.MAV_RESULT_ACCEPTED
+
+
 def attitude_target(time_boot_ms: int, thrust: float, mask: int = 7, q=(1.0, 0.0, 0.0, 0.0)):
     return mavlink.MAVLink_set_attitude_target_message(time_boot_ms, 1, 1, mask, list(q), 0.0, 0.0, 0.0, thrust)
 

@@ -194,7 +194,8 @@ async def test_a_link_that_duplicates_datagrams_delivers_each_signed_message_onc
             client.send(mavlink.MAVLink_ping_message(1000 + n, n, 0, 0))
         client.command(512, 0)
         _, before = await client.receive(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 512)
-        assert [m.seq for m in before if m.get_type() == "PING"] == list(range(10))
+        answers = [m.seq for m in before if m.get_type() == "PING" and m.target_system != 0]  # not its own pings
+        assert answers == list(range(10))
         assert sim.link_counters.replayed == 11 and sim.fault_stats[0].duplicated == 11
 
 

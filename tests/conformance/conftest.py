@@ -78,16 +78,19 @@ def booted(
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
-        "markers", "xfail_on_stub(reason): a difference from PX4 the stub keeps (docs/fidelity.md), strict xfail"
+        "markers",
+        "xfail_on_stub(reason, strict=True): a difference from PX4 the stub keeps (docs/fidelity.md), an xfail",
     )
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """A known difference fails on the stub as expected, and fails the run the day it passes (strict)."""
+    """A known difference fails on the stub as expected, and fails the run the day it passes (strict), unless the
+    stub's figure sits so near PX4's band that the machine's load can carry it in (``strict=False``)."""
     for item in items:
         marker = item.get_closest_marker("xfail_on_stub")
         if marker is not None and "[stub]" in item.nodeid:
-            item.add_marker(pytest.mark.xfail(reason=marker.kwargs["reason"], strict=True))
+            strict = marker.kwargs.get("strict", True)
+            item.add_marker(pytest.mark.xfail(reason=marker.kwargs["reason"], strict=strict))
 
 
 @pytest.fixture(scope="module", params=BACKENDS)

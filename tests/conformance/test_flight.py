@@ -71,6 +71,9 @@ class Flight:
     origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN (deg, deg, m)
     estimate: list[tuple[float, ...]] = field(default_factory=list)  # (t, x, y, z, vx, vy, vz) in the estimate window
     truth: list[tuple[float, ...]] = field(default_factory=list)  # (t, lat, lon, alt, vx, vy, vz) in the same window
+    battery: list[tuple[float, int, int]] = field(default_factory=list)  # (s armed, mV, %) of SYS_STATUS
+    servos: list[tuple[float, tuple[int, ...]]] = field(default_factory=list)  # (s armed, SERVO_OUTPUT_RAW 1-16)
+    distance: Trace = field(default_factory=Trace)  # DISTANCE_SENSOR (m)
 
 
 class Pilot:
@@ -145,6 +148,7 @@ def flight(backend: Backend) -> Flight:
 
 
 def test_auto_disarm_after_arming_without_take_off(flight: Flight):
+    print(f"auto-disarm after {flight.auto_disarm_s:.2f} s")
     assert 10.0 <= flight.auto_disarm_s <= 12.0  # COM_DISARM_PRFLT 10 s; PX4 measured 10.99
 
 
@@ -154,6 +158,7 @@ def test_offboard_is_entered_with_a_setpoint_stream_and_armed(flight: Flight):
 
 
 def test_take_off_is_detected_promptly(flight: Flight):
+    print(f"take-off detected after {flight.takeoff_s:.2f} s")
     assert 0.0 < flight.takeoff_s < 1.0  # PX4 0.17 s with 0.3 -> PID thrust
 
 
@@ -162,6 +167,44 @@ def test_hover_thrust(flight: Flight):
     hover = fmean(v for _, v in held)
     print(f"hover thrust {hover:.4f}")
     assert hover == pytest.approx(0.49, abs=0.02)
+
+
+def test_the_battery_drains_while_armed_as_px4s_simulated_one(flight: Flight):
+    """PX4 v1.15 SITL's battery_simulator: 16.2 V full, 1.8 V less over 60 s armed (to a 50 % floor, past this
+    script); the remaining charge is PX4's estimate from the voltage, raised by 0.1 V a cell times the throttle."""
+    held = [(s, mv, pct) for s, mv, pct in flight.battery if HOVER_FROM <= s < ROLL_AT]
+    assert len(held) > 10
+    mv_off = max(abs(mv - (16200 - 1800 * s / 60.0)) for s, mv, _ in held)
+    pct_off = max(abs(pct - (100.0 * (1.0 - s / 60.0) + 10.9)) for s, _, pct in held)
+    print(f"battery: voltage within {mv_off:.0f} mV, remaining within {pct_off:.1f} % of PX4's model")
+    for s, mv, pct in held:
+        assert mv == pytest.approx(16200 - 1800 * s / 60.0, abs=60), s  # PX4's voltage filter: 30 mV behind
+        # 100 % x (1 - s / 60), plus 0.1 V of 0.45 V at the hover throttle (0.49)
+        assert pct == pytest.approx(100.0 * (1.0 - s / 60.0) + 10.9, abs=5), s  # PX4: within 2.7
+
+
+def test_the_outputs_are_pwm_at_the_hover_throttle_armed_and_900_disarmed(flight: Flight):
+    """SERVO_OUTPUT_RAW: the rotors' PWM, 900 until armed, then 1000 + 1000 x the rotor command; the other twelve
+    channels at 900 throughout (PX4 v1.15 SIH: 1414-1530 hovering)."""
+    before = [raw for s, raw in flight.servos if s < 0.0]
+    held = [raw for s, raw in flight.servos if HOVER_FROM <= s < ROLL_AT]
+    assert len(before) > 3 and len(held) > 30
+    assert set(before) == {(900,) * 16}
+    assert {raw[4:] for raw in held} == {(900,) * 12}
+    rotors = fmean(fmean(raw[:4]) for raw in held)
+    print(f"hovering rotors at {rotors:.0f} us")
+    assert rotors == pytest.approx(1000 + 1000 * 0.49, abs=40)
+    assert all(1000 <= pwm <= 2000 for raw in held for pwm in raw[:4])
+
+
+def test_the_rangefinder_reads_the_height_over_the_ground(flight: Flight):
+    """SIH's downward laser (DISTANCE_SENSOR): 0 on the ground, the hover's height (2 m over the arming point, give
+    or take the height estimate's error) in the air."""
+    before = [v for s, v in flight.distance.between(-math.inf, 0.0)]
+    height = median(v for _, v in flight.distance.between(HOVER_FROM, ROLL_AT))
+    print(f"rangefinder in the hover {height:.2f} m")
+    assert len(before) > 3 and max(before) <= 0.05
+    assert 1.5 <= height <= 2.5
 
 
 def _record(f: Flight, m: Message, t: float) -> None:
@@ -174,6 +217,12 @@ def _record(f: Flight, m: Message, t: float) -> None:
         f.offboard_heartbeat = (m.base_mode, m.custom_mode)
     elif kind == "EXTENDED_SYS_STATE" and m.landed_state == 2 and math.isnan(f.takeoff_s) and f.t0 < t:
         f.takeoff_s = t - f.t0
+    elif kind == "SYS_STATUS" and f.t0 < t:
+        f.battery.append((t - f.t0, m.voltage_battery, m.battery_remaining))
+    elif kind == "SERVO_OUTPUT_RAW":
+        f.servos.append((t - f.t0, tuple(getattr(m, f"servo{k}_raw") for k in range(1, 17))))
+    elif kind == "DISTANCE_SENSOR":
+        f.distance.add(t - f.t0, m.current_distance * 0.01)
     elif kind == "ATTITUDE":
         f.roll.add(t - f.t0, m.roll)
         f.rollspeed.add(t - f.t0, m.rollspeed)
@@ -245,9 +294,12 @@ def _watch_the_landing(c: Client, pilot: Pilot, f: Flight, wall_s: float = 120.0
     raise NotSeen(f"no landing and disarm within {wall_s:g} s of wall time (vehicle time {c.t:.1f} s)")
 
 
-def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[float, float]:
-    """(10-90 % rise time s, overshoot fraction) of ``trace`` stepping to ``target`` at ``t0``."""
-    samples = trace.between(t0, t1)
+def _step_response(trace: Trace, t0: float, t1: float, target: float, smoothing_s: float = 0.0) -> tuple[float, float]:
+    """(10-90 % rise time s, overshoot fraction) of ``trace`` stepping to ``target`` at ``t0``, each sample first
+    replaced by the mean of those within ``smoothing_s`` around it."""
+    half = smoothing_s / 2.0
+    around = trace.between(t0 - half, t1 + half)
+    samples = [(t, fmean(u for s, u in around if abs(s - t) <= half)) for t, _ in around if t0 <= t < t1]
     start = samples[0][1]
     span = target - start
     t10 = next(t for t, v in samples if (v - start) / span >= 0.1)
@@ -256,13 +308,16 @@ def _step_response(trace: Trace, t0: float, t1: float, target: float) -> tuple[f
     return t90 - t10, max(0.0, peak - 1.0)
 
 
-PX4_ESTIMATE_ERRORS = {"position horizontal": 0.051, "position down": 0.078, "velocity horizontal": 0.114,
-                       "velocity down": 0.086}  # fmt: skip
+PX4_ESTIMATE_ERRORS = {"position horizontal": 0.038, "position down": 0.059, "velocity horizontal": 0.094,
+                       "velocity down": 0.070}  # fmt: skip
 """RMS of PX4's estimate minus SIH's truth (m, m/s; horizontal: north and east pooled; each less its mean),
-climbing and hovering with the tier's EKF2 parameters: the mean of four flights on PX4 v1.15 SIH (the app's hover
-and circle, this script twice). From one flight to the next PX4's figures move by up to 2x (position down
-0.051-0.108 m, velocity down 0.065-0.113 m/s), hence :data:`ESTIMATE_FACTOR`."""
-ESTIMATE_FACTOR = 2.0
+climbing and hovering in this script with the tier's EKF2 parameters: the geometric mean of twelve flights on PX4
+v1.15 SIH. From one flight to the next PX4's figures spread as a log-normal with a log standard deviation of 0.14
+(velocity down) to 0.29 (position down: 0.034-0.096 m), hence :data:`ESTIMATE_FACTOR`."""
+ESTIMATE_FACTOR = 2.75
+"""exp(3.5 x 0.29): a PX4 flight falls outside once in some 4,000 on its most spread figure. The stub's one seeded
+flight is held to the same band: any flight PX4 could fly. The stub's model is held to PX4's mean over forty seeds
+in ``test_stub_estimator.py``."""
 
 
 def estimate_errors(f: Flight) -> dict[str, float]:
@@ -299,14 +354,21 @@ def test_attitude_step_response(flight: Flight):
     assert overshoot <= PX4_ROLL_OVERSHOOT + 0.05
 
 
+@pytest.mark.xfail_on_stub(
+    reason="docs/fidelity.md: PX4's body-rate step rises in two stages with its late switch, the stub's in one",
+    strict=False,  # its 0.11 s is inside the band PX4 spans (0.12 s once); the one stage is what differs
+)
 def test_rate_step_response(flight: Flight):
-    rise, overshoot = _step_response(flight.rollspeed, RATE_AT, RATE_AT + RATE_PULSE, RATE_STEP)
+    rise, overshoot = _step_response(flight.rollspeed, RATE_AT, RATE_AT + RATE_PULSE, RATE_STEP, RATE_SMOOTHING_S)
     print(f"rate step: rise {rise:.3f} s, overshoot {overshoot:.3f}")
     assert PX4_RATE_RISE_S[0] * 0.8 <= rise <= PX4_RATE_RISE_S[1] * 1.2
     assert overshoot <= PX4_RATE_OVERSHOOT
 
 
-@pytest.mark.xfail_on_stub(reason="docs/fidelity.md: PX4 applies a switch to body rates within OFFBOARD ~0.15 s late")
+@pytest.mark.xfail_on_stub(
+    reason="docs/fidelity.md: PX4 applies a switch to body rates within OFFBOARD ~0.15 s late",
+    strict=False,  # the stub's 0.07 s against a floor of 0.08 s: a loaded machine delays its pilot that much
+)
 def test_a_switch_to_body_rates_acts_as_late_as_on_px4(flight: Flight):
     onset = next(t for t, v in flight.rollspeed.between(RATE_AT, RATE_AT + RATE_PULSE) if v >= 0.3 * RATE_STEP)
     onset -= RATE_AT
@@ -331,19 +393,26 @@ def test_auto_land_descends_at_land_speed_then_crawls_detects_landing_and_disarm
           f"landed -> disarmed {flight.landed_to_disarmed_s:.2f} s")  # fmt: skip
     # MPC_LAND_SPEED (0.7) until PX4 judges itself within MPC_LAND_ALT3 (1 m) of the ground, then MPC_LAND_CRWL
     # (0.3). Measured on PX4: 0.40-0.67 m/s in the descent's second and third seconds (the estimate's height above
-    # the ground varies), 0.30-0.39 m/s at the end; once 0.34 then 0.38 m/s, its estimate already within 1 m of the
+    # the ground varies), 0.21-0.39 m/s at the end; once 0.34 then 0.38 m/s, its estimate already within 1 m of the
     # ground as the descent began: then it crawls all the way. Never faster at the end than at the start.
     assert 0.3 <= fast <= 0.85 and crawl <= fast + 0.05
-    assert 0.2 <= crawl <= 0.45
+    assert 0.18 <= crawl <= 0.45
     # PX4's estimated vz is noisy on the ground, so "touchdown" from MAVLink is rough (PX4: 0.0-2.1 s measured);
     # the land detector must confirm within a few seconds of the last motion.
     assert flight.touchdown_to_landed_s <= 3.5
     assert 1.5 <= flight.landed_to_disarmed_s <= 3.1  # COM_DISARM_LAND 2 s, seen on 1 Hz heartbeats (PX4 1.99-2.4)
 
 
-# PX4 v1.15 SIH at 2x, measured with this script in three runs: roll step 0.2 rad rise 0.16-0.18 s (10-90 %),
-# overshoot 0.09-0.11; body-rate step 1 rad/s rise 0.11-0.30 s, overshoot up to 0.10, acting 0.10-0.25 s after the
-# switch from attitude setpoints (the spread is PX4's own: its rate response arrives with its control-mode switch).
+# PX4 v1.15 SIH at 2x, measured with this script: roll step 0.2 rad rise 0.16-0.18 s (10-90 %), overshoot
+# 0.09-0.14 (ten runs); body-rate step 1 rad/s acting 0.10-0.25 s after the switch from attitude setpoints, then
+# rising in two stages (to about a quarter, held for some 0.07 s, then the rest): rise 0.12-0.27 s, overshoot
+# 0.07-0.23 (seven runs, smoothed as below). The stub's rate step rises in one stage in 0.11 s.
 PX4_ROLL_RISE_S, PX4_ROLL_OVERSHOOT = 0.17, 0.11
-PX4_RATE_RISE_S, PX4_RATE_OVERSHOOT = (0.09, 0.30), 0.3  # PX4's rollspeed is noisy: overshoot 0.03-0.25 seen
+PX4_RATE_RISE_S, PX4_RATE_OVERSHOOT = (0.12, 0.27), 0.3
+"""0.12 s once in CI: the quarter stage lasts until PX4's next 2 Hz vehicle_control_mode publication (fidelity.md),
+so its length, and the rise, move with that publication's phase."""
+RATE_SMOOTHING_S = 0.05
+"""PX4's rollspeed carries some 0.15 rad/s of gyro noise, more than the 10 % threshold of the rate step: unsmoothed,
+a noisy sample moved PX4's rise anywhere from 0.05 to 0.27 s. The mean over 50 ms around each sample (on both
+backends) leaves PX4's own spread."""
 PX4_RATE_ONSET_S = (0.10, 0.25)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 
@@ -21,14 +22,24 @@ UNINIT, STANDBY = mavlink.MAV_STATE_UNINIT, mavlink.MAV_STATE_STANDBY
 PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 MAV_CMD_USER_1 = 31000  # nobody's command: PX4's commander answers UNSUPPORTED
 
-# Rates (Hz, vehicle time) on the onboard link with no requests; ±20 %.
+# Rates (Hz, vehicle time) on the onboard link with no requests; ±20 % or one message.
 STREAMS_AT_BOOT = {
     "HEARTBEAT": 1, "HIGHRES_IMU": 50, "LOCAL_POSITION_NED": 30, "ODOMETRY": 30, "ALTITUDE": 10, "ATTITUDE_TARGET": 10,
-    "VFR_HUD": 10, "TIMESYNC": 10, "SYS_STATUS": 5, "EXTENDED_SYS_STATE": 5, "SYSTEM_TIME": 1,
+    "VFR_HUD": 10, "TIMESYNC": 10, "SERVO_OUTPUT_RAW": 10, "DISTANCE_SENSOR": 10, "GPS_RAW_INT": 8, "SYS_STATUS": 5,
+    "EXTENDED_SYS_STATE": 5, "SYSTEM_TIME": 1, "SCALED_PRESSURE": 1, "ESTIMATOR_STATUS": 1, "MISSION_CURRENT": 1,
+    "PING": 1,
 }  # fmt: skip
 STREAMS_ONCE_READY = {**STREAMS_AT_BOOT, "ATTITUDE": 100, "ATTITUDE_QUATERNION": 50, "GLOBAL_POSITION_INT": 50}
 NOT_BEFORE_THE_ATTITUDE_IS_KNOWN = ("ATTITUDE", "ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT")
 READY_S = (30.0, 45.0)  # PX4 v1.15 SIH with stock parameters: 35.6 and 35.6 s of vehicle time in two runs
+
+
+POSITION_TARGETS_REFUSED = (("local offset frame", 7, 0b100111111000), ("all ignored", 1, 0xFFF),
+                            ("force", 1, 0xC3F | 512))  # fmt: skip
+"""SET_POSITION_TARGET_LOCAL_NED that PX4 refuses: MAV_FRAME_LOCAL_OFFSET_NED, nothing set, an acceleration as a
+force; and SET_POSITION_TARGET_GLOBAL_INT in a local frame, with nothing set, with a force (``global ...``)."""
+GLOBAL_TARGETS_REFUSED = (("global local frame", 1, 0b100111111000), ("global all ignored", 5, 0xFFF),
+                          ("global force", 5, 0xC3F | 512))  # fmt: skip
 
 
 @dataclass
@@ -48,6 +59,7 @@ class Ground:
     modes: dict[str, tuple[int, int, int, int]] = field(default_factory=dict)  # result, base, custom, status
     odometry: list[tuple[float, float, float, float, int]] = field(default_factory=list)  # t, x, y, z, resets
     arming: dict[str, tuple[int, bool, str]] = field(default_factory=dict)  # mode -> ack result, armed, texts
+    refusals: dict[str, list[str]] = field(default_factory=dict)  # a refused position target -> STATUSTEXTs
 
 
 def _command(g: Ground, b: Backend, name: str, command: int, *params: float, linger_s: float = 0.0) -> list[Received]:
@@ -66,6 +78,19 @@ def _param(b: Backend, name: str) -> Message | None:
         return c.wait("PARAM_VALUE", 3.0, lambda m: m.param_id == name).msg
     except NotSeen:
         return None
+
+
+def _refused(g: Ground, b: Backend, targets: tuple[tuple[str, int, int], ...], global_int: bool = False) -> None:
+    """Send each of ``targets`` (name, frame, type_mask) as a position target at SIH's start and keep the
+    STATUSTEXTs of the next 0.3 s."""
+    c = b.client
+    for name, frame, mask in targets:
+        if global_int:
+            at = (round(45.467116 * 1e7), round(-73.757837 * 1e7), 40.0)
+            c.send(c.codec.set_position_target_global_int_encode(0, b.system_id, 1, frame, mask, *at, *(0.0,) * 8))
+        else:
+            c.send(c.codec.set_position_target_local_ned_encode(0, b.system_id, 1, frame, mask, *(0.0,) * 11))
+        g.refusals[name] = [r.msg.text for r in c.collect(0.3) if r.msg.get_type() == "STATUSTEXT"]
 
 
 def _heartbeat_after(b: Backend) -> Message:
@@ -94,11 +119,14 @@ def ground(backend: Backend) -> Ground:
     c.heartbeat()
     c.collect(1.5)
     _command(g, backend, "arm before ready, as a ground station", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
+    _refused(g, backend, POSITION_TARGETS_REFUSED)
+    _refused(g, backend, (("global local frame, warming up", 1, 0b100111111000),), global_int=True)
     ready, waited = c.until(
         lambda r: r.msg.get_type() == "SYS_STATUS" and r.msg.onboard_control_sensors_health & PREARM, 120.0, "ready"
     )
     g.ready_t, g.ready_status = ready.t, ready.msg
     g.ready = c.collect(4.0)
+    _refused(g, backend, GLOBAL_TARGETS_REFUSED, global_int=True)
     g.odometry = [
         (r.t, r.msg.x, r.msg.y, r.msg.z, r.msg.reset_counter)
         for r in (*waited, *g.ready)
@@ -119,6 +147,9 @@ def ground(backend: Backend) -> Ground:
         _command(g, backend, f"to {name}", mavlink.MAV_CMD_DO_SET_MODE, 1, main, sub)
         _heartbeat_after(backend)
         _command(g, backend, f"arm in {name}", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
+        if name == "hold" and any(PREFLIGHT_FAIL.match(text) for text in g.texts["arm in hold"]):
+            c.collect(2.0)  # stock EKF2's health of the moment (PREFLIGHT_FAIL), not its rules: once more
+            _command(g, backend, "arm in hold", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, linger_s=1.0)
         armed = bool(_heartbeat_after(backend).base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         g.arming[name] = (g.acks[f"arm in {name}"].result, armed, "".join(g.texts[f"arm in {name}"]))
         if armed:
@@ -132,9 +163,18 @@ def ground(backend: Backend) -> Ground:
     return g
 
 
-def _within(measured: dict[str, float], expected: dict[str, float], tolerance: float = 0.2) -> dict[str, float]:
-    """The streams whose rate is off by more than ``tolerance`` (missing ones at 0)."""
-    return {k: measured.get(k, 0.0) for k, hz in expected.items() if abs(measured.get(k, 0.0) - hz) > tolerance * hz}
+def _off_rate(received: list[Received], expected: dict[str, float], tolerance: float = 0.2) -> dict[str, float]:
+    """The streams whose rate is off by more than ``tolerance`` (missing ones at 0). A window holds one message more
+    or fewer than rate x span depending on where it starts (a 1 Hz stream shows 4 or 5 times in 4.0 s), so that
+    much is always allowed."""
+    measured = rates(received)
+    span = received[-1].t - received[0].t
+    print(f"over {span:.2f} s: " + ", ".join(f"{k} {measured.get(k, 0.0):.2f}" for k in expected))
+    return {
+        k: measured.get(k, 0.0)
+        for k, hz in expected.items()
+        if abs(measured.get(k, 0.0) - hz) * span > max(tolerance * hz * span, 1.0)
+    }
 
 
 def test_heartbeat_identity_at_boot(ground: Ground, backend: Backend):
@@ -155,9 +195,8 @@ def test_autopilot_version_comes_before_its_ack(ground: Ground):
 
 
 def test_streams_at_boot_and_none_of_the_attitude_before_the_estimator_has_it(ground: Ground):
-    measured = rates(ground.boot)
-    assert _within(measured, STREAMS_AT_BOOT) == {}
-    assert [k for k in NOT_BEFORE_THE_ATTITUDE_IS_KNOWN if k in measured] == []
+    assert _off_rate(ground.boot, STREAMS_AT_BOOT) == {}
+    assert [k for k in NOT_BEFORE_THE_ATTITUDE_IS_KNOWN if k in rates(ground.boot)] == []
 
 
 def test_sys_status_before_and_after_ready(ground: Ground):
@@ -172,7 +211,28 @@ def test_sys_status_before_and_after_ready(ground: Ground):
     assert (before.voltage_battery, before.battery_remaining) == (16200, 100)
 
 
+def test_estimator_status_mission_pressure_and_pings_before_and_after_ready(ground: Ground):
+    """ESTIMATOR_STATUS without a horizontal position until GPS is fused (PX4: 192, then 228 with baro height), all
+    of it once ready (895); no mission; the barometer in hPa and c°C as HIGHRES_IMU has it; PX4's latency pings to
+    everyone on the link."""
+    booting = [r.msg for r in ground.boot if r.msg.get_type() == "ESTIMATOR_STATUS"]
+    fused = [r.msg for r in ground.ready if r.msg.get_type() == "ESTIMATOR_STATUS"]
+    assert booting and fused
+    assert {m.flags for m in booting} <= {192, 228} and {m.flags for m in fused} == {895}
+    assert all(m.pos_horiz_accuracy > 1.0 for m in booting) and all(m.pos_horiz_accuracy < 1.0 for m in fused)
+    both = [r.msg for r in (*ground.boot, *ground.ready)]
+    missions = {(m.seq, m.total, m.mission_state, m.mission_mode) for m in both if m.get_type() == "MISSION_CURRENT"}
+    assert missions == {(0, 65535, 0, 0)}
+    pings = [m for m in both if m.get_type() == "PING"]
+    assert pings and {(m.target_system, m.target_component) for m in pings} == {(0, 0)}
+    imu = [m for m in both if m.get_type() == "HIGHRES_IMU"][-1]
+    baro = [m for m in both if m.get_type() == "SCALED_PRESSURE"][-1]
+    assert baro.press_abs * 100.0 == pytest.approx(imu.abs_pressure, abs=30.0)  # PX4's baro noise: some 10 Pa
+    assert baro.temperature == pytest.approx(imu.temperature * 100.0, abs=20)
+
+
 def test_ready_after_the_estimator_warm_up(ground: Ground):
+    print(f"ready at {ground.ready_t:.1f} s")
     assert READY_S[0] <= ground.ready_t <= READY_S[1]
     hb = [r.msg for r in ground.ready if r.msg.get_type() == "HEARTBEAT"][-1]
     assert (hb.base_mode, hb.custom_mode, hb.system_status) == (29, LOITER, STANDBY)
@@ -193,7 +253,20 @@ def test_the_estimate_jumps_and_counts_a_reset_as_gps_is_fused_before_ready(grou
 
 
 def test_streams_once_ready(ground: Ground):
-    assert _within(rates(ground.ready), STREAMS_ONCE_READY) == {}
+    assert _off_rate(ground.ready, STREAMS_ONCE_READY) == {}
+
+
+def test_position_targets_px4_refuses_are_refused_in_its_words(ground: Ground):
+    assert ground.refusals == {  # each one it is sent, in 50-character chunks
+        "local offset frame": ["SET_POSITION_TARGET_LOCAL_NED coordinate frame 7 u", "nsupported\t"],
+        "all ignored": ["SET_POSITION_TARGET_LOCAL_NED invalid\t"],
+        "force": ["SET_POSITION_TARGET_LOCAL_NED force not supported\t"],
+        # PX4's EKF has its global origin long before it is ready, so its frame is read then too
+        "global local frame, warming up": ["SET_POSITION_TARGET_GLOBAL_INT invalid coordinate ", "frame 1\t"],
+        "global local frame": ["SET_POSITION_TARGET_GLOBAL_INT invalid coordinate ", "frame 1\t"],
+        "global all ignored": [],  # dropped without a word
+        "global force": ["SET_POSITION_TARGET_GLOBAL_INT force not supported", "\t"],
+    }
 
 
 def test_arming_before_ready_is_refused_and_said_only_to_a_ground_station(ground: Ground):
@@ -251,10 +324,16 @@ ARMING_ONCE_READY = {
     "hold": (mavlink.MAV_RESULT_ACCEPTED, True, "Armed by external command\t"),
 }
 """Ack result, armed at the next heartbeat, and the STATUSTEXT a ground station is sent (measured on PX4 v1.15 SIH)."""
+PREFLIGHT_FAIL = re.compile(r"Preflight Fail: [^\t]*\t?")
+"""Stock EKF2's health of the moment, which PX4 may report beside a refusal ("Preflight Fail: Yaw estimate error",
+seen once): PX4's estimator state, not its arming rules."""
 
 
 def test_arming_once_ready_in_each_mode_and_commands_that_need_an_armed_vehicle(ground: Ground):
-    assert ground.arming == ARMING_ONCE_READY
+    arming = {
+        mode: (result, armed, PREFLIGHT_FAIL.sub("", texts)) for mode, (result, armed, texts) in ground.arming.items()
+    }
+    assert arming == ARMING_ONCE_READY
     # disarming a disarmed vehicle, and landing one: both ACCEPTED, nothing happens
     assert ground.acks["disarm, disarmed"].result == mavlink.MAV_RESULT_ACCEPTED
     assert ground.acks["land, disarmed"].result == mavlink.MAV_RESULT_ACCEPTED
