@@ -119,6 +119,9 @@ def test_the_summary_of_the_legacy_log_is_the_one_the_old_version_computed() -> 
     assert expected["log"] == "tests/data/legacy_json_v1.mcap"
     expected["log"] = str(LOG)
     truth, expected_truth = _truth_keys(summary), _truth_keys(expected)
+    # new since that version: the stub's estimate against its truth as the plan started, centimetres
+    start_error = summary.pop("estimate_error_vs_truth_at_start_m")
+    assert len(start_error) == 3 and 0.0 < math.dist(start_error, (0.0, 0.0, 0.0)) < 0.5
     assert summary == expected
     assert len(truth) == len(expected_truth) == 8  # found in the simulator's datagrams: top level, 3 segments
     assert truth == pytest.approx(expected_truth, abs=5e-4)

@@ -8,6 +8,7 @@ import shutil
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fake_autopilot import ManualClock
 
@@ -16,6 +17,7 @@ from offboard.log.reader import TruncatedLogWarning, open_log
 from offboard.log.recorder import Recorder
 from offboard.log.schema import EventKind, EventRecord, ReferenceRecord, StateRecord
 from offboard.log.summary import SUMMARY_KEYS, summarize, summarize_records
+from offboard.log.ulog import TruthTrack
 from offboard.reference import TrajectoryPoint
 from offboard.state import RigidBodyState
 
@@ -179,3 +181,45 @@ def test_segment_end_closes_and_repeated_names_stay_separate() -> None:
     assert (first["duration_s"], first["max_position_error_m"]) == (1.0, 1.0)
     assert (second["duration_s"], second["max_position_error_m"]) == (1.0, 2.0)
     assert s["max_position_error_m"] == 2.0 and s["vehicle_time_s"] == 3.0
+
+
+def _offset_flight(frame: str | None) -> list:
+    """A plan started at the estimate's (1, 2, -0.1) while the truth stood at (1, 2, 0.6): PX4's origin altitude
+    0.7 m off, as on SIH. The vehicle then climbs by 1 m, the estimate and the truth alike, 0.05 m short of x_d."""
+    fields = {"origin": (1.0, 2.0, -0.1), "output": None} | ({"frame": frame} if frame else {})
+    records = [_state(1.0, (1.0, 2.0, -0.1)), _event(1.0, EventKind.PLAN_STARTED, **fields)]
+    records.append(_event(1.0, EventKind.SEGMENT_START, name="climb", mode="position"))
+    for k in range(1, 11):
+        records += [_state(1.0 + k, (1.0, 2.0, -1.05)), _reference((1.0, 2.0, -1.1))]
+    return records
+
+
+TRUTH = TruthTrack(np.array([0.0, 1.5, 20.0]), np.array([[1.0, 2.0, 0.6], [1.0, 2.0, 0.6], [1.0, 2.0, -0.35]]))
+"""Still until 1.5 s, then up at 0.05 m/s: at 2..11 s, 0.05..0.5 m above where the estimate's climb puts it."""
+
+
+def test_a_relative_plan_is_placed_against_the_truth_where_the_vehicle_really_started() -> None:
+    s = summarize_records(_offset_flight("relative"), plan="p", log="l", wall_time_s=0.0, truth=TRUTH)
+    assert s["estimate_error_vs_truth_at_start_m"] == pytest.approx([0.0, 0.0, -0.7])
+    # truth - (x_d + 0.7 m down) at t = 2..11: 1 m below the start is where x_d puts it; the truth climbed less
+    z_truth = [0.6 - 0.95 * (t - 1.5) / 18.5 for t in range(2, 12)]
+    e = [z - (-1.1 + 0.7) for z in z_truth]
+    assert s["rms_position_error_truth_m"] == pytest.approx(math.sqrt(sum(v * v for v in e) / len(e)))
+    assert s["max_position_error_truth_m"] == pytest.approx(max(map(abs, e)))
+    assert s["rms_position_error_m"] == pytest.approx(0.05)
+
+
+@pytest.mark.parametrize("frame", ["local", None])
+def test_a_local_plan_and_an_older_log_are_compared_in_the_estimators_frame_as_they_are(frame: str | None) -> None:
+    s = summarize_records(_offset_flight(frame), plan="p", log="l", wall_time_s=0.0, truth=TRUTH)
+    assert s["estimate_error_vs_truth_at_start_m"] == pytest.approx([0.0, 0.0, -0.7])
+    z_truth = [0.6 - 0.95 * (t - 1.5) / 18.5 for t in range(2, 12)]
+    assert s["max_position_error_truth_m"] == pytest.approx(max(abs(z + 1.1) for z in z_truth))
+
+
+def test_a_plan_started_outside_the_truth_has_no_start_error_and_no_shift() -> None:
+    late = TruthTrack(TRUTH.t + 1.2, TRUTH.x)  # starts at 1.2 s, after the plan
+    s = summarize_records(_offset_flight("relative"), plan="p", log="l", wall_time_s=0.0, truth=late)
+    assert s["estimate_error_vs_truth_at_start_m"] is None
+    x, _ = late.at(np.arange(2.0, 12.0))
+    assert s["max_position_error_truth_m"] == pytest.approx(max(abs(x[:, 2] + 1.1)))

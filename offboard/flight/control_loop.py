@@ -122,7 +122,9 @@ class ControlLoop:
             origin = plan_origin(self.plan, state.x)
             plan = self.plan if self._output is None else self.plan.with_output(self._output)
             self.pipeline = ControlPipeline(plan, origin)
-            self._recorder.event(EventKind.PLAN_STARTED, "plan started", t=state.t, origin=origin, output=self._output)
+            self._recorder.event(
+                EventKind.PLAN_STARTED, "plan started", t=state.t, origin=origin, output=self._output, frame=plan.frame
+            )
         step = self.pipeline.step(state)
         self._record_news(step, state.t)
         reason = self._check(step, state)

@@ -73,7 +73,9 @@ class EventKind(enum.StrEnum):
     ESTIMATE_RESET = "estimate_reset"  # fields: delta (NED m): the reference moved with the estimate's reset
     HANDED_OVER = "handed_over"  # fields: mode, armed: someone else took the vehicle; the app sends nothing more
     ESTIMATE_SETTLED = "estimate_settled"  # the estimate held still for a whole window before arming
-    PLAN_STARTED = "plan_started"  # fields: origin (local NED of the plan's zero, m), output (the --output override)
+    # fields: origin (local NED of the plan's zero, m), output (the --output override), frame (the plan's: "relative"
+    # plans start where the vehicle stands, so the summary places them at the truth's start; older logs lack it)
+    PLAN_STARTED = "plan_started"
     LINK = "link"  # the link to the autopilot was lost (text: for how long, on which URL)
     COUNTERS = "counters"  # fields: link, telemetry: what the link and the vehicle counted, at the end of the flight
 
@@ -89,7 +91,7 @@ REQUIRED_EVENT_FIELDS: Mapping[str, tuple[str, ...]] = {
     EventKind.FAILSAFE: ("reason",),
     EventKind.MODE: ("mode",),
     EventKind.STATUSTEXT: ("severity",),
-    EventKind.PLAN_STARTED: ("origin", "output"),
+    EventKind.PLAN_STARTED: ("origin", "output", "frame"),
     EventKind.COUNTERS: ("link", "telemetry"),
 }
 

@@ -23,8 +23,14 @@ Definitions (docs/logs.md has the event contract the flight follows):
   that, the simulator's HIL_STATE_QUATERNION in the received datagrams, :mod:`offboard.log.truth`):
   ``rms_position_error_truth_m`` and ``max_position_error_truth_m``, top level and per segment, over the same
   references as the position error, with the truth position linearly interpolated at the vehicle time of the state
-  recorded just before each (samples outside the truth's time span are left out). The keys are absent without
-  truth, so a plain flight log's summary has exactly the documented keys.
+  recorded just before each (samples outside the truth's time span are left out). A relative plan (the default: its
+  zero is where the vehicle stood as it started) is placed where the vehicle truly stood: the references are shifted
+  by the truth's position minus the estimate's at the ``plan_started`` event, so the figures say how the vehicle
+  really flew the plan, not how far the estimator's global origin is from SIH's (PX4 takes its origin's altitude
+  from a GPS fix as its estimate initialises, measured up to 1.1 m off on SIH, and keeps it). A ``local`` plan is
+  compared as it is. ``estimate_error_vs_truth_at_start_m``: that shift reversed, the estimate minus the truth at
+  the plan's start (NED, m; null if the plan did not start inside the truth's time span). The keys are absent
+  without truth, so a plain flight log's summary has exactly the documented keys.
 """
 
 from __future__ import annotations
@@ -115,13 +121,33 @@ def _finite_or(value: float, fallback: float) -> float:
     return value if math.isfinite(value) else fallback
 
 
-def _truth_squared_errors(truth: TruthTrack, samples: list[tuple[float, float, float, float]]) -> list[float]:
-    """|x_true(t) - x_d|^2 of each (t, x_d) sample inside the truth's time span."""
+def _truth_squared_errors(
+    truth: TruthTrack, samples: list[tuple[float, float, float, float]], shift: np.ndarray
+) -> list[float]:
+    """|x_true(t) - (x_d + shift)|^2 of each (t, x_d) sample inside the truth's time span."""
     if not samples:
         return []
     s = np.asarray(samples)
     x, inside = truth.at(s[:, 0])
-    return np.sum((x[inside] - s[inside, 1:]) ** 2, axis=1).tolist()
+    return np.sum((x[inside] - s[inside, 1:] - shift) ** 2, axis=1).tolist()
+
+
+@dataclass(frozen=True, slots=True)
+class _PlanStart:
+    """Where the estimate had the vehicle as the plan started (vehicle time ``t``), and whether the plan is placed
+    there (a relative plan: its zero is that point)."""
+
+    t: float
+    x: tuple[float, float, float]
+    relative: bool
+
+
+def _start_error(truth: TruthTrack, start: _PlanStart | None) -> np.ndarray | None:
+    """The estimate minus the truth at the plan's start (NED, m), None without a start inside the truth."""
+    if start is None:
+        return None
+    x, inside = truth.at(np.array([start.t]))
+    return np.asarray(start.x) - x[0] if inside[0] else None
 
 
 def summarize_records(
@@ -144,6 +170,7 @@ def summarize_records(
     failsafes: list[dict[str, Any]] = []
     counters: dict[str, Any] | None = None
     completed = aborted = False
+    start: _PlanStart | None = None
     for record in records:
         match record:
             case StateRecord(state=state):
@@ -172,6 +199,12 @@ def summarize_records(
                 if kind == EventKind.SEGMENT_START:
                     current = _Segment(str(fields["name"]), str(fields["mode"]), t)
                     segments.append(current)
+                elif kind == EventKind.PLAN_STARTED and start is None:
+                    relative = fields.get("frame") == "relative"
+                    # a relative plan's origin is the estimate at its start; else the last state before the event
+                    at = fields.get("origin") if relative else x
+                    if at is not None:
+                        start = _PlanStart(t, tuple(map(float, at)), relative)  # type: ignore[arg-type]
                 elif kind == EventKind.PLAN_COMPLETED:
                     completed = True
                 elif kind == EventKind.PLAN_ABORTED:
@@ -186,12 +219,15 @@ def summarize_records(
     t_end = _finite_or(t_last, 0.0)
     all_squared = [e2 for s in segments if s.mode == POSITION_MODE for e2 in s.squared_errors]
     rms, peak = _rms_max(all_squared)
-    errors: dict[str, float | None] = {"rms_position_error_m": rms, "max_position_error_m": peak}
+    errors: dict[str, Any] = {"rms_position_error_m": rms, "max_position_error_m": peak}
     if truth is not None:
+        start_error = _start_error(truth, start)
+        shift = -start_error if start_error is not None and start is not None and start.relative else np.zeros(3)
         for s in segments:
-            s.truth_squared_errors = _truth_squared_errors(truth, s.samples)
+            s.truth_squared_errors = _truth_squared_errors(truth, s.samples, shift)
         truth_squared = [e2 for s in segments if s.mode == POSITION_MODE for e2 in s.truth_squared_errors]
         errors["rms_position_error_truth_m"], errors["max_position_error_truth_m"] = _rms_max(truth_squared)
+        errors["estimate_error_vs_truth_at_start_m"] = start_error.tolist() if start_error is not None else None
     n = len(setpoint_times)
     span = setpoint_times[-1] - setpoint_times[0] if n >= 2 else 0.0
     if latencies_s:

@@ -22,7 +22,11 @@ def _truth_line(summary: dict[str, Any]) -> str:
         if s["rms_position_error_truth_m"] is not None
     )
     line = f"against the simulator's ground truth: all position segments rms {cm(rms)} cm, max {cm(peak)} cm"
-    return line + (f"; rms/max cm: {segments}" if segments else "")
+    line += f"; rms/max cm: {segments}" if segments else ""
+    start = summary.get("estimate_error_vs_truth_at_start_m")
+    if start is not None:
+        line += "; the estimate at the start was off by " + "/".join(cm(v) for v in start) + " cm (N/E/D)"
+    return line
 
 
 def summary_table(summary: dict[str, Any]) -> str:

@@ -5,7 +5,8 @@ landing and PX4 disarming.
 Gates are on PX4's estimate (what the app flies on), against PX4's own position controller on the same SITL fed
 position + velocity + acceleration setpoints at 50 Hz (hover 27 cm RMS / 36 cm max, circle 47-64 / 77-102 cm,
 figure-8 46-58 cm, helix 43 cm): the app must do at least as well. PX4's ULog is merged into the flight's log and
-the error against SIH's ground truth is reported beside it, and gated for the hover (PX4's own: 78-82 cm).
+the error against SIH's ground truth is reported beside it (the plan placed where the vehicle truly stood as it
+started: docs/logs.md), and gated for the hover at issue 11's 80 cm.
 
 The stub as PX4's twin: hover, circle and figure-8 are flown again on ``sitl_stub`` with its estimator (as a user
 gets it, four seeds), and its tracking error must be within 25 % of PX4's, its mean hover thrust within 2 % (PX4's
@@ -99,9 +100,11 @@ class Gate:
 # others are about twice what this app measured here.
 FLIGHTS: dict[str, tuple[str, Gate]] = {
     # Issue 11's gates: at least PX4's own controller (27 cm RMS, 50 cm max), and against the truth no worse than
-    # PX4's own (0.78-0.82 m). The hover's worst error is in its take-off, where PX4's estimate has wandered on the
-    # ground: 18-27 cm on a quiet machine, 52-54 cm once where PX4 ran at 0.63x real time. Against the truth it
-    # measured 0.47-0.94 m, nearly all of it PX4's height estimate. Both are why a miss is flown again.
+    # PX4's own (0.78-0.82 m in the estimator's frame). The hover's worst error is in its take-off, where PX4's
+    # estimate has wandered on the ground: 18-27 cm on a quiet machine, 52-54 cm once where PX4 ran at 0.63x real
+    # time, which is why a miss is flown again. Against the truth in the estimator's frame it measured 0.47-1.12 m
+    # (1.11-1.12 m on three boots in a row in CI), nearly all of it the altitude of PX4's origin (0.44-0.79 m off at
+    # the start); with the plan placed where the vehicle truly stood, 20-26 cm.
     "hover.toml": ("attitude", Gate(0.27, 0.50, truth_rms=0.80)),
     "circle.toml": ("rates", Gate(0.47, 1.00)),
     "figure8.toml": ("attitude", Gate(0.46, 1.00)),
@@ -114,7 +117,8 @@ FLIGHTS: dict[str, tuple[str, Gate]] = {
 STOCK_HOVER_GATE = Gate(0.27, 0.65)
 """Stock PX4's estimate takes its height from GPS (0.5 m of noise on SIH) and wanders more on the ground before the
 take-off (the take-off's worst error measured 43.5 cm in CI): the RMS gate is the tier's, the max wider; against
-the truth it is reported, not gated (1.4-2.1 m measured, all of it stock EKF2's height)."""
+the truth it is reported, not gated (1.4-2.1 m measured in the estimator's frame, all of it stock EKF2's height;
+23 cm with the plan placed where the vehicle stood)."""
 
 HEADING_LOST_RAD = math.radians(45.0)
 """A heading reset this large in flight is PX4's EKF2 losing its heading (seen once in ~30 tier flights: the estimate
@@ -134,9 +138,8 @@ def heading_lost(log: Path) -> float | None:
 
 
 FLIGHT_ATTEMPTS = 3
-"""Fresh PX4 boots a plan may take to meet its gates: the hover's truth gate (PX4's own height estimate, nearly all
-of the figure) missed on two boots in a row once in CI (0.94 and 0.86 m against 0.80), its spread over boots
-0.47-0.94 m."""
+"""Fresh PX4 boots a plan may take to meet its gates: PX4's estimate differs from one boot to the next (the
+hover's take-off, above)."""
 
 
 TWIN_PLANS = ("hover.toml", "circle.toml", "figure8.toml")
@@ -232,9 +235,11 @@ def fly_and_gate(
             truth = truth_summary(px4, flight, folder)
         s = flight.summary
         report("vs estimate RMS / max", f"{_cm(s['rms_position_error_m'])} / {_cm(s['max_position_error_m'])}")
+        start = truth.get("estimate_error_vs_truth_at_start_m")
         report(
             "vs truth RMS / max",
-            f"{_cm(truth.get('rms_position_error_truth_m'))} / {_cm(truth.get('max_position_error_truth_m'))}",
+            f"{_cm(truth.get('rms_position_error_truth_m'))} / {_cm(truth.get('max_position_error_truth_m'))}"
+            + (f" (the estimate off by {' / '.join(_cm(v) for v in start)} N/E/D at the start)" if start else ""),
         )
         missed = _missed(gate, s, truth)
         if not missed or last:
