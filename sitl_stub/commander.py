@@ -30,7 +30,8 @@ was measured:
 * Auto-disarm: COM_DISARM_PRFLT (10 s) after arming if it never took off, COM_DISARM_LAND (2 s) after landing.
 * AUTO.TAKEOFF climbs at MPC_TKO_SPEED to MIS_TAKEOFF_ALT above home (or ``param7`` AMSL), then holds (LOITER);
   AUTO.LOITER holds where it was entered; AUTO.LAND descends at MPC_LAND_SPEED (faster above MPC_LAND_ALT2/ALT1);
-  AUTO.RTL climbs to RTL_RETURN_ALT, returns at MPC_XY_CRUISE and lands. These fly the plant's position controller.
+  AUTO.RTL climbs at MPC_Z_V_AUTO_UP to its return altitude (RTL_RETURN_ALT, lowered near home by RTL_CONE_ANG),
+  returns at MPC_XY_CRUISE and lands. These fly the plant's position controller.
 * Manual modes (MANUAL, STABILIZED, ACRO, ALTCTL, POSCTL) need manual control, as on PX4 SITL (no RC; a ground
   station's joystick, MANUAL_CONTROL, fresh within COM_RC_LOSS_T): without it a disarmed vehicle takes the mode
   but cannot arm in it (UNINIT, no PREARM_CHECK; measured on v1.15), and an armed one refuses to switch to it. The
@@ -220,7 +221,11 @@ class Settings:
     land_crawl: float = 0.3  # MPC_LAND_CRWL, m/s
     descent_speed_max: float = 1.5  # MPC_Z_VEL_MAX_DN, m/s
     cruise_speed: float = 5.0  # MPC_XY_CRUISE, m/s
-    rtl_return_altitude: float = 60.0  # RTL_RETURN_ALT, m above home
+    auto_climb_speed: float = 3.0  # MPC_Z_V_AUTO_UP, m/s: AUTO.RTL's climb
+    rtl_return_altitude: float = 30.0  # RTL_RETURN_ALT, m above home (PX4 SITL's, measured)
+    rtl_cone_angle: int = 45  # RTL_CONE_ANG, deg (<= 0: no cone)
+    rtl_min_dist: float = 10.0  # RTL_MIN_DIST, m: within it of home the cone lowers the return altitude
+    acceptance_radius: float = 2.0  # NAV_ACC_RAD, m
     manual_thrust: float = 0.5  # MPC_THR_HOVER: the collective of a centred throttle stick
     manual_loss_timeout: float = 0.5  # COM_RC_LOSS_T, s after the last MANUAL_CONTROL
 
@@ -473,12 +478,28 @@ def _enter(c: Commander, mode: Mode, sample: Sample, force: bool = False) -> Com
     elif mode is Mode.AUTO_LAND:
         changes["phase"] = _Phase.DESCEND
     elif mode is Mode.AUTO_RTL:
-        goal_z = min(p[2], c.home[2] - c.settings.rtl_return_altitude)
-        changes["leg"] = Leg(p, (p[0], p[1], goal_z), t, c.settings.takeoff_speed)
+        goal_z = min(p[2], c.home[2] - return_height(c.settings, math.dist(p[:2], c.home[:2])))
+        changes["leg"] = Leg(p, (p[0], p[1], goal_z), t, c.settings.auto_climb_speed)
         changes["phase"] = _Phase.TRAVEL
     if mode is Mode.TERMINATION:
         changes["terminated"] = True
     return dataclasses.replace(c, **changes)
+
+
+def return_height(settings: Settings, distance: float) -> float:
+    """The height above home AUTO.RTL climbs to (if it is below it) before flying home from ``distance`` m away:
+    v1.15's ``RTL::calculate_return_alt_from_cone_half_angle`` for a multicopter. Near home the cone of half angle
+    RTL_CONE_ANG lowers RTL_RETURN_ALT, but never below twice NAV_ACC_RAD outside that radius, nor twice the
+    distance inside it."""
+    s = settings
+    if s.rtl_cone_angle <= 0.0:
+        return s.rtl_return_altitude
+    if distance <= s.acceptance_radius:
+        return 2.0 * distance
+    height = s.rtl_return_altitude
+    if distance <= s.rtl_min_dist:
+        height = min(height, distance / math.tan(math.radians(min(max(s.rtl_cone_angle, 1.0), 89.0))))
+    return max(height, 2.0 * s.acceptance_radius)
 
 
 def _takeoff(c: Commander, alt_amsl: float, sample: Sample) -> Outcome:

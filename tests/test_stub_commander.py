@@ -396,10 +396,8 @@ def test_an_injected_failsafe_switches_modes_in_px4s_words(mode):
     assert c.system_status(1.0) == cm.STATE_CRITICAL and cm.FAILSAFE_TEXT == "Failsafe activated\t"
     flown = cm.plant_command(c, sample(1.0, -5.0))
     assert isinstance(flown, PositionCommand) and flown.position[:2] == (0.0, 0.0)
-    if mode is Mode.AUTO_LOITER:  # Hold where it is
+    if mode in (Mode.AUTO_LOITER, Mode.AUTO_RTL):  # Hold where it is; Return over home: no climb (the cone)
         assert flown == PositionCommand((0.0, 0.0, -5.0), (0.0, 0.0, 0.0), 0.0)
-    elif mode is Mode.AUTO_RTL:  # climb towards RTL_RETURN_ALT at MPC_TKO_SPEED first
-        assert flown.position[2] == -5.0 and flown.velocity == (0.0, 0.0, -1.5)
     else:  # Land: descend at MPC_LAND_SPEED (5 m up: below MPC_LAND_ALT2), the height left free
         assert math.isnan(flown.position[2]) and flown.velocity == (0.0, 0.0, 0.7)
     c, result = set_mode(cm.on_manual_control(c, 1.1), Mode.POSCTL, t=1.1, z=-5.0)  # the pilot takes over
@@ -491,20 +489,52 @@ def test_position_and_hold_hold_where_they_were_entered():
 
 
 def test_return_climbs_returns_and_lands():
+    """20 m from home at 5 m, as flown on PX4 v1.15 SITL with MAVSDK's goto and return (its ULog's
+    trajectory_setpoint): it climbed at 3 m/s (MPC_Z_V_AUTO_UP) to 30 m (RTL_RETURN_ALT), flew home, descended at
+    1.5 m/s (MPC_Z_V_AUTO_DN) and landed."""
     c = armed_in_offboard()
     c = run(c, 0.0, 0.5, z=-5.0)
-    c, _ = cm.update(c, sample(0.5, -5.0, x=10.0))
-    c, result, _ = cm.handle_command(c, cm.CMD_NAV_RETURN_TO_LAUNCH, (), sample(0.5, -5.0, x=10.0))
+    c, _ = cm.update(c, sample(0.5, -5.0, x=20.0))
+    c, result, _ = cm.handle_command(c, cm.CMD_NAV_RETURN_TO_LAUNCH, (), sample(0.5, -5.0, x=20.0))
     assert result is Result.ACCEPTED and c.mode is Mode.AUTO_RTL
-    sp = cm.plant_command(c, sample(1.5, -5.0, x=10.0))
-    assert sp.position == pytest.approx((10.0, 0.0, -6.5))  # climbing towards RTL_RETURN_ALT (60 m)
-    t = 0.5 + 55.0 / 1.5
-    c, _ = cm.update(c, Sample(t, (10.0, 0.0, -60.0), (0, 0, 0), LEVEL, False))
-    sp = cm.plant_command(c, Sample(t + 1.0, (10.0, 0.0, -60.0), (0, 0, 0), LEVEL, False))
-    assert sp.position == pytest.approx((5.0, 0.0, -60.0))  # flying home at MPC_XY_CRUISE
-    c, _ = cm.update(c, Sample(t + 2.0, (0.0, 0.0, -60.0), (0, 0, 0), LEVEL, False))
-    sp = cm.plant_command(c, Sample(t + 2.0, (0.0, 0.0, -60.0), (0, 0, 0), LEVEL, False))
+    sp = cm.plant_command(c, sample(1.5, -5.0, x=20.0))
+    assert sp.position == pytest.approx((20.0, 0.0, -8.0))  # climbing towards RTL_RETURN_ALT at MPC_Z_V_AUTO_UP
+    t = 0.5 + 25.0 / 3.0
+    c, _ = cm.update(c, Sample(t, (20.0, 0.0, -30.0), (0, 0, 0), LEVEL, False))
+    sp = cm.plant_command(c, Sample(t + 1.0, (20.0, 0.0, -30.0), (0, 0, 0), LEVEL, False))
+    assert sp.position == pytest.approx((15.0, 0.0, -30.0))  # flying home at MPC_XY_CRUISE
+    c, _ = cm.update(c, Sample(t + 4.0, (0.0, 0.0, -30.0), (0, 0, 0), LEVEL, False))
+    sp = cm.plant_command(c, Sample(t + 4.0, (0.0, 0.0, -30.0), (0, 0, 0), LEVEL, False))
     assert math.isnan(sp.position[2]) and sp.velocity[2] > 0.0 and c.landed_state is LandedState.LANDING
+
+
+@pytest.mark.parametrize(
+    ("distance", "height"),
+    [
+        (30.0, 30.0),  # beyond RTL_MIN_DIST: RTL_RETURN_ALT
+        (10.0, 10.0),  # at RTL_MIN_DIST: the 45° cone, distance / tan 45°
+        (6.0, 6.0),
+        (3.0, 4.0),  # the cone would give 3 m: at least twice NAV_ACC_RAD outside it
+        (1.5, 3.0),  # inside NAV_ACC_RAD: twice the distance
+        (0.0, 0.0),
+    ],
+)
+def test_the_return_altitude_is_px4s_cone_near_home(distance: float, height: float):
+    assert cm.return_height(cm.Settings(), distance) == pytest.approx(height)
+    assert cm.return_height(cm.Settings(rtl_cone_angle=0), distance) == 30.0  # no cone: RTL_RETURN_ALT
+    wide = cm.Settings(rtl_cone_angle=80)  # a wider cone lowers it more, down to the same floors
+    assert cm.return_height(wide, distance) <= height
+
+
+def test_return_from_near_home_climbs_only_to_the_cone():
+    c = armed_in_offboard()
+    c = run(c, 0.0, 0.5, z=-2.0)
+    at = sample(0.5, -2.0, x=6.0)
+    c, result, _ = cm.handle_command(c, cm.CMD_NAV_RETURN_TO_LAUNCH, (), at)
+    assert result is Result.ACCEPTED and c.leg is not None and c.leg.goal == pytest.approx((6.0, 0.0, -6.0))
+    higher = sample(0.5, -8.0, x=6.0)  # above the cone already: returns at its height
+    c2, _, _ = cm.handle_command(run(armed_in_offboard(), 0.0, 0.5, z=-8.0), cm.CMD_NAV_RETURN_TO_LAUNCH, (), higher)
+    assert c2.leg is not None and c2.leg.goal == pytest.approx((6.0, 0.0, -8.0))
 
 
 def test_reposition_flies_hold_to_a_global_point():
