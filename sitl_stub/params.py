@@ -1,9 +1,12 @@
 """The stub's parameters, named and typed as PX4's, and their MAVLink encoding.
 
-Three kinds: the commander's (COM_*, MIS_*, MPC_* speeds, RTL_*), switches of the MAVLink side (MAV_FWDEXTSP,
+Every parameter a PX4 v1.15 SITL with SIH's quadrotor has (``px4_params.csv``: the 905 it listed, with its values),
+so that a ground station or a script finds the names it knows. The stub acts on three kinds of them: the
+commander's (COM_*, MIS_*, MPC_* speeds, NAV_ACC_RAD, RTL_*), switches of the MAVLink side (MAV_FWDEXTSP,
 SYS_FAILURE_EN), and the vehicle's (SIH_* airframe and rotors, MC_* and MPC_* gains, IMU_* filters), which are
-fields of :class:`~sitl_stub.vehicle.VehicleConfig`. A vehicle parameter rebuilds the plant, so it can only change
-while disarmed; the others act at once.
+fields of :class:`~sitl_stub.vehicle.VehicleConfig` (:data:`ACTED`). A vehicle parameter rebuilds the plant, so it
+can only change while disarmed; the others act at once. Every other parameter keeps PX4's value, takes a new one and
+answers with it, and changes nothing (docs/fidelity.md).
 
 On the wire PX4 encodes parameters *bytewise*: PARAM_VALUE.param_value holds the raw 4 bytes of an INT32 or REAL32,
 and PARAM_SET's bytes are stored as they come, read as the parameter's own type (``param_set(param, &value)``).
@@ -11,7 +14,9 @@ and PARAM_SET's bytes are stored as they come, read as the parameter's own type 
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import importlib.resources
 import math
 import struct
 import typing
@@ -53,7 +58,7 @@ def _int(name: str, *, setting: str | None = None, default: int = 0) -> ParamSpe
     return ParamSpec(name, ParamType.INT32, setting, None, float(default))
 
 
-SPECS: tuple[ParamSpec, ...] = (
+ACTED: tuple[ParamSpec, ...] = (
     _real("COM_DISARM_LAND", setting="disarm_land"),
     _real("COM_DISARM_PRFLT", setting="disarm_preflight"),
     _int("COM_OBL_RC_ACT", setting="offboard_loss_action"),
@@ -129,6 +134,26 @@ SPECS: tuple[ParamSpec, ...] = (
     _real("SIH_T_TAU", vehicle="rotors.time_constant"),
     _int("SYS_FAILURE_EN", default=0),
 )
+"""The parameters the stub acts on; their values come from the vehicle and the commander's settings."""
+
+PX4_TABLE = "px4_params.csv"
+"""PX4 v1.15 SITL's parameters (SIH quadrotor, airframe 10040, real time, stock): name, MAV_PARAM_TYPE, value, as
+PARAM_REQUEST_LIST gave them."""
+
+
+def px4_specs() -> tuple[ParamSpec, ...]:
+    """The parameters of :data:`PX4_TABLE`, each with PX4's value as its default."""
+    text = importlib.resources.files("sitl_stub").joinpath(PX4_TABLE).read_text(encoding="ascii")
+    rows = csv.reader(line for line in text.splitlines() if line and not line.startswith("#"))
+    return tuple(ParamSpec(name, ParamType(int(kind)), default=float(value)) for name, kind, value in rows)
+
+
+def _merged(table: tuple[ParamSpec, ...], acted: tuple[ParamSpec, ...]) -> tuple[ParamSpec, ...]:
+    by_name = {spec.name: spec for spec in table} | {spec.name: spec for spec in acted}
+    return tuple(by_name[name] for name in sorted(by_name))
+
+
+SPECS: tuple[ParamSpec, ...] = _merged(px4_specs(), ACTED)
 """Every parameter, in PX4's order (sorted by name); the index is PARAM_VALUE.param_index."""
 
 _INDEX = {spec.name: i for i, spec in enumerate(SPECS)}

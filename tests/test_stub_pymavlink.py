@@ -370,6 +370,25 @@ async def test_param_set_takes_effect_and_is_echoed():
         assert "unknown param: NO_SUCH_PARAM" in text.text
 
 
+async def test_a_px4_parameter_the_stub_does_not_act_on_is_kept_and_answered():
+    """PX4's EKF2_HGT_REF (INT32, 1 on SITL) and MPC_ACC_HOR (REAL32, 3.0): read, set, read back."""
+    async with stub() as (sim, client):
+        before = sim.commander.settings
+        client.send(mavlink.MAVLink_param_request_read_message(1, 1, b"EKF2_HGT_REF", -1))
+        value, _ = await client.receive(is_type("PARAM_VALUE"))
+        assert (value.param_id, value.param_type, as_int(value.param_value)) == ("EKF2_HGT_REF", 6, 1)
+        client.send(mavlink.MAVLink_param_set_message(1, 1, b"EKF2_HGT_REF", as_float_bits(0), 6))
+        value, _ = await client.receive(is_type("PARAM_VALUE"))
+        assert as_int(value.param_value) == 0
+        client.send(mavlink.MAVLink_param_set_message(1, 1, b"MPC_ACC_HOR", 2.5, 9))
+        value, _ = await client.receive(is_type("PARAM_VALUE"))
+        assert (value.param_id, value.param_value) == ("MPC_ACC_HOR", 2.5)
+        client.send(mavlink.MAVLink_param_request_read_message(1, 1, b"", value.param_index))
+        again, _ = await client.receive(is_type("PARAM_VALUE"))
+        assert (again.param_id, again.param_value, again.param_count) == ("MPC_ACC_HOR", 2.5, len(params.SPECS))
+        assert sim.commander.settings == before
+
+
 async def test_vehicle_params_change_only_while_disarmed():
     async with stub() as (sim, client):
         client.command(400, 1)
