@@ -118,7 +118,7 @@ STOCK_HOVER_GATE = Gate(0.27, 0.65)
 """Stock PX4's estimate takes its height from GPS (0.5 m of noise on SIH) and wanders more on the ground before the
 take-off (the take-off's worst error measured 43.5 cm in CI): the RMS gate is the tier's, the max wider; against
 the truth it is reported, not gated (1.4-2.1 m measured in the estimator's frame, all of it stock EKF2's height;
-23 cm with the plan placed where the vehicle stood)."""
+23-93 cm with the plan placed where the vehicle stood: stock EKF2's GPS height wanders rather than stays off)."""
 
 HEADING_LOST_RAD = math.radians(45.0)
 """A heading reset this large in flight is PX4's EKF2 losing its heading (seen once in ~30 tier flights: the estimate
